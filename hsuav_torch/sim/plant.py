@@ -1,0 +1,50 @@
+"""The actuated vehicle: rigid-body plant and actuators integrated together over one step."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ..vehicle.actuators import ActuatorParams, Actuators
+from ..vehicle.dynamics import WingedCone
+from .integrators import get_integrator
+
+__all__ = ["ActuatedPlant"]
+
+
+class ActuatedPlant:
+    """WingedCone plus actuators, integrated as one state ``s`` [B, 17] = [x (12), xa (5)].
+
+    Parameters
+    ----------
+    vehicle : WingedCone, the "true" plant (carries the per-environment uncertainty)
+    actuator : ActuatorParams
+    integrator : str, ``"rk4"`` (default) or ``"euler"``; inputs are held over a step (ZOH)
+    """
+
+    def __init__(self, vehicle: WingedCone, actuator: ActuatorParams | None = None,
+                 integrator: str = "rk4") -> None:
+        self.vehicle = vehicle
+        self.actuators = Actuators(actuator or ActuatorParams(), vehicle.vehicle)
+        self._integrate = get_integrator(integrator)
+        self.n_state = vehicle.n_state + Actuators.n_state
+
+    def initial_state(self, x: Tensor, u: Tensor) -> Tensor:
+        """Joint state [B, 17] with the actuators at rest at ``u`` [B, 4]; x: [B, 12]."""
+        return torch.cat((x, self.actuators.state_from_output(u)), dim=-1)
+
+    def split(self, s: Tensor) -> tuple[Tensor, Tensor]:
+        """(x [B, 12], plant input u [B, 4]) from the joint state [B, 17]."""
+        return s[:, :12], self.actuators.output(s[:, 12:])
+
+    def derivatives(self, s: Tensor, uc: Tensor) -> Tensor:
+        """ds/dt [B, 17] for actuator commands ``uc`` [B, 4] = [de, da, dr (rad), phi] held."""
+        x, u = self.split(s)
+        return torch.cat((self.vehicle.derivatives(x, u), self.actuators.derivatives(s[:, 12:], uc)), dim=-1)
+
+    def step(self, s: Tensor, uc: Tensor, dt: float, warn: bool = True) -> Tensor:
+        """Advance the joint state by ``dt`` (s) with commands ``uc`` held; counts fit-range exits."""
+        with torch.inference_mode():
+            x, u = self.split(s)
+            self.vehicle.flag_validity(x, u, warn)
+            return self._integrate(self.derivatives, s, uc, dt)
