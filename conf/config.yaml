@@ -1,30 +1,28 @@
-# Default scenario. Override on the command line, e.g. `python -m hsuav_torch.run sim.duration=10`.
+# Default experiment: the manoeuvre scenario in attitude mode with MLP approximators in every step.
+# Override on the command line, e.g. `python -m hsuav_torch.run approximator=rbf uncertainty=moderate`.
 defaults:
+  - base_config
   - vehicle: light
   - uncertainty: none
   - actuator: default
+  - controller: paper
+  - approximator: mlp
+  - scenario: manoeuvre
+  - sim: default
+  - logger: tensorboard
+  - ablation: none
   - _self_
 
 seed: 0
-
-scenario:
-  name: open_loop_trim
-  mach: 15.0
-  altitude: 33528.0   # m, 110,000 ft
-
-sim:
-  duration: 4.0       # s
-  dt: 0.002           # s, plant step
-  log_dt: 0.01        # s
-  batch_size: 1
-  device: cpu
-  dtype: float64
 
 hydra:
   run:
     dir: runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [sim.device, sim.progress]

@@ -27,3 +27,25 @@ def trim_default() -> H.TrimResult:
 
 def deg(v: float) -> float:
     return math.radians(v)
+
+
+torch.set_num_threads(1)  # the tests run small batches, where one thread per worker is fastest
+
+
+@pytest.fixture(scope="session")
+def shared_cache(tmp_path_factory, worker_id):
+    """compute(key, fn): fn() once per test session, shared by every xdist worker through a locked file."""
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
+
+    def compute(key: str, fn):
+        path = root / f"cache_{key}.pt"
+        with FileLock(str(path) + ".lock"):
+            if path.exists():
+                return torch.load(path, weights_only=False)
+            value = fn()
+            torch.save(value, path)
+            return value
+
+    return compute

@@ -53,7 +53,8 @@ def test_hand_computed_rudder_yaw() -> None:
 def test_derivatives_against_table(a: float, cyb: float, cnb: float, cmq: float) -> None:
     # winged_cone_data.md s. 3.2 table at M = 15 (3 significant figures).
     t = lambda v: torch.tensor(v, dtype=torch.float64)  # noqa: E731
-    b = aero._basic(t(a), t(15.0))
+    z = t(0.0)
+    b = aero.evaluate_fits(t(a), t(15.0), z, z, z)
     assert b["CYb"].item() == pytest.approx(cyb, abs=1.5e-3)
     assert b["Cnb"].item() == pytest.approx(cnb, abs=1.5e-4)
     assert b["Cmq"].item() == pytest.approx(cmq, abs=1.5e-3)
@@ -99,17 +100,22 @@ def test_control_derivative_tables_match_autograd() -> None:
         torch.testing.assert_close(ders[k], grad, rtol=1e-12, atol=1e-18)
 
 
-@pytest.mark.parametrize("table", ["_BASIC", "_ELEVON", "_RUDDER"])
-def test_parser_matches_python_eval_of_printed_text(table: str) -> None:
+def _py(text: str, **v: float) -> float:
+    return eval(" ".join(text.split()).replace("^", "**"), dict(v))  # noqa: S307 - the printed fit as Python arithmetic
+
+
+def test_tables_match_python_eval_of_printed_text() -> None:
     """The monomial tables evaluate each printed polynomial exactly as Python evaluates its text."""
-    texts = getattr(aero, table)
-    polys = aero._PolySet(texts)
     g = torch.Generator().manual_seed(2)
-    for _ in range(5):
-        a, M, d = (-1 + 13 * torch.rand(1, generator=g).item(), 4 + 20 * torch.rand(1, generator=g).item(),
-                   -20 + 40 * torch.rand(1, generator=g).item())
-        t = lambda v: torch.tensor(v, dtype=torch.float64)  # noqa: E731
-        got = polys(t(a), t(M), t(d))
-        for i, (name, text) in enumerate(texts.items()):
-            want = eval(text.replace("^", "**").replace("\n", " "), {"a": a, "M": M, "d": d})  # noqa: S307
-            assert got[i].item() == pytest.approx(want, rel=1e-12, abs=1e-12), name  # Cm_dr cancels terms of order 10
+    t = lambda v: torch.tensor(v, dtype=torch.float64)  # noqa: E731
+    for _ in range(10):
+        a, M, dl, dr, du = (-1 + 13 * torch.rand(1, generator=g).item(), 4 + 20 * torch.rand(1, generator=g).item(),
+                            *(-20 + 40 * torch.rand(3, generator=g)).tolist())
+        got = aero.evaluate_fits(t(a), t(M), t(dl), t(dr), t(du))
+        for name, text in aero._BASIC.items():
+            assert got[name].item() == pytest.approx(_py(text, a=a, M=M), rel=1e-12, abs=1e-12), name
+        for name in aero.COEFFS:
+            want = (aero._LEFT_SIGN[name] * _py(aero._ELEVON[name], a=a, M=M, d=dl)
+                    + _py(aero._ELEVON[name], a=a, M=M, d=dr) + _py(aero._RUDDER[name], a=a, M=M, d=du))
+            # abs: Cm_dr cancels terms of order 10 at Mach 24.
+            assert got[f"{name}_control"].item() == pytest.approx(want, rel=1e-12, abs=1e-12), name

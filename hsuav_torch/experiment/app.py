@@ -1,106 +1,104 @@
-"""The Hydra experiment app: ``python -m hsuav_torch.run`` (console script ``hsuav-run``)."""
+"""The Hydra experiment app: ``python -m hsuav_torch.run`` (console script ``hsuav-run``).
+
+Config groups live in ``conf/``; the schema is :class:`hsuav_torch.config.ExperimentConfig`,
+registered in Hydra's ConfigStore as ``base_config``, so unknown keys and wrong types fail at
+composition and out-of-range values fail in :func:`hsuav_torch.config.validate`, before any
+simulation starts, with the key named.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 import math
-import time
+import sys
 from pathlib import Path
 
 import hydra
 import torch
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from ..sim.plant import ActuatedPlant
-from ..sim.result import SignalRecorder, SimResult
-from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, get_preset, trim
-from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
-from .figures import plot_inputs, plot_states
+from ..config import ExperimentConfig
+from ..errors import ConfigError
+from ..sim.closed_loop import as_experiment_config, simulate
+from .figures import paper_figures
 from .provenance import provenance
+from .report import summarize
 from .tensorboard import TensorBoardLogger
 
-__all__ = ["main", "run_experiment"]
+__all__ = ["main", "run_experiment", "CONF_DIR"]
 
 log = logging.getLogger(__name__)
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 
 
-def _stats(v: torch.Tensor) -> dict[str, float]:
-    v = v.double()
-    return {"mean": float(v.mean()), "std": float(v.std(unbiased=False)), "p50": float(v.quantile(0.5)),
-            "p95": float(v.quantile(0.95)), "max": float(v.max())}
+def _hparams(cfg: ExperimentConfig) -> dict:
+    a = cfg.approximator
+    return {"approximator": a.name, "loop1": a.loop1.kind, "loop2": a.loop2.kind, "loop3": a.loop3.kind,
+            "scenario": cfg.scenario.name, "seed": cfg.seed, "batch_size": cfg.sim.batch_size,
+            "k2": cfg.controller.k2, "k3": cfg.controller.k3, "tau2": cfg.controller.tau2,
+            "tau3": cfg.controller.tau3, "gamma_w3": a.loop3.gamma_w, "sigma_w3": a.loop3.sigma_w,
+            "robust3": a.loop3.robust, "modification3": a.loop3.modification,
+            "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}
 
 
-def simulate_open_loop(cfg: DictConfig) -> SimResult:
-    """Open-loop flight from the nominal trim, inputs held at trim, for every environment."""
-    dtype = {"float32": torch.float32, "float64": torch.float64}[cfg.sim.dtype]
-    vehicle = WingedCone(get_preset(cfg.vehicle.preset), cfg.sim.batch_size,
-                         UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution),
-                         cfg.seed, device=cfg.sim.device, dtype=dtype)
-    t0 = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
-    plant = ActuatedPlant(vehicle, ActuatorParams(**cfg.actuator))
-    B = cfg.sim.batch_size
-    u = t0.u.to(vehicle.device, dtype).expand(B, 4).contiguous()
-    s = plant.initial_state(t0.x.to(vehicle.device, dtype).expand(B, 12), u)
-    n_steps = round(cfg.sim.duration / cfg.sim.dt)
-    every = max(1, round(cfg.sim.log_dt / cfg.sim.dt))
-    rec = SignalRecorder(n_steps // every + 1)
-    alpha0 = t0.alpha.item()
-    departure = torch.full((B,), float("nan"), dtype=torch.float64)
-    max_dev = torch.zeros(B, dtype=torch.float64)
-    start = time.perf_counter()
-    for k in range(n_steps + 1):
-        x, uu = plant.split(s)
-        dev = (x[:, 6] - alpha0).abs().double().cpu()
-        max_dev = torch.maximum(max_dev, dev)
-        departure = torch.where(torch.isnan(departure) & (dev > math.radians(1.0)),
-                                torch.tensor(k * cfg.sim.dt, dtype=torch.float64), departure)
-        if k % every == 0:
-            rec.record(k * cfg.sim.dt, x=(x, STATE_NAMES), u=(uu, INPUT_NAMES))
-        if k < n_steps:
-            s = plant.step(s, u, cfg.sim.dt)
-    wall = time.perf_counter() - start
-    metrics = {"max_abs_alpha_deviation_deg": max_dev * 180.0 / math.pi,
-               "departure_time_s": departure, "fit_range_exit_steps": vehicle.validity_exits.cpu()}
-    return rec.result(metrics=metrics, info={"wall_time_s": wall, "env_steps": B * n_steps,
-                                             "trim_alpha_deg": math.degrees(alpha0),
-                                             "trim_delta_e_deg": math.degrees(t0.delta_e.item()),
-                                             "trim_throttle": t0.throttle.item()})
+def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
+    """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
 
-
-def run_experiment(cfg: DictConfig, out_dir: Path) -> dict:
-    """Run the configured scenario and write metrics.json, figures, TensorBoard events under ``out_dir``."""
+    Returns the metrics.json content.
+    """
+    raw = cfg
+    cfg = as_experiment_config(cfg)
     torch.manual_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = simulate_open_loop(cfg)
-    finite = {k: v[torch.isfinite(v)] for k, v in result.metrics.items()}
-    metrics = {
-        "n_envs": cfg.sim.batch_size, "n_diverged": 0, "partial": result.partial,
-        "wall_time_s": result.info["wall_time_s"], "env_steps": result.info["env_steps"],
-        "scenario": cfg.scenario.name, "seed": cfg.seed, "info": result.info,
-        "open_loop": {k: (_stats(v) if v.numel() else None) for k, v in finite.items()},
-        "n_departed": int(torch.isfinite(result.metrics["departure_time_s"]).sum()),
-        "config": OmegaConf.to_container(cfg, resolve=True), "provenance": provenance(),
-    }
-    fig_dir = out_dir / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    title = f"{cfg.scenario.name}: Mach {cfg.scenario.mach}, h = {cfg.scenario.altitude / 1000:.1f} km (env 0)"
-    figs = {"states": plot_states(result, fig_dir / "states.png", title=title),
-            "inputs": plot_inputs(result, fig_dir / "inputs.png", title=title)}
-    tb = TensorBoardLogger(out_dir / "tensorboard")
-    tb.log_signals(result)
-    tb.log_metric_stats({k: v for k, v in metrics["open_loop"].items() if v is not None})
-    for tag, path in figs.items():
-        tb.log_figure_png(tag, path)
-    tb.close()
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    log.info("wrote %s", out_dir)
-    return metrics
+    resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    (out_dir / "config_resolved.json").write_text(json.dumps(resolved, indent=2))
+    progress = None
+    if cfg.sim.progress and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=100, desc="simulating", unit="%")
+
+        def progress(frac: float) -> None:
+            bar.n = round(100 * frac)
+            bar.refresh()
+
+    result = simulate(cfg, progress=progress)
+    summary = summarize(result, cfg.sim.batch_size)
+    summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
+                   config=resolved, provenance=provenance(),
+                   overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
+    _ = raw
+    title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
+             f"seed={cfg.seed}, env 0")
+    figs = {}
+    if cfg.logger.figures and result.time.numel():
+        figs = paper_figures(result, out_dir / "figures", title=title)
+    if cfg.logger.tensorboard:
+        tb = TensorBoardLogger(out_dir / "tensorboard")
+        if result.time.numel():
+            tb.log_signals(result)
+            tb.log_weights(result, cfg.logger.histograms)
+        tb.log_metric_stats(summary)
+        tb.log_hparams(_hparams(cfg), summary)
+        for tag, path in figs.items():
+            tb.log_figure_png(tag, path)
+        tb.close()
+    (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
+    log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
+             summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
+    return summary
 
 
 @hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/)."""
-    run_experiment(cfg, Path(HydraConfig.get().runtime.output_dir))
+    try:
+        run_experiment(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except ConfigError as err:
+        log.error("%s", err)
+        raise

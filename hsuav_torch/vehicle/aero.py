@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
-    "aero_coefficients", "aero_groups", "control_increments", "damping_derivatives", "cm_rudder",
+    "aero_coefficients", "aero_groups", "control_increments", "damping_derivatives", "cm_rudder", "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
 ]
 
@@ -130,7 +130,7 @@ def _factor_exponents(expr: str) -> list[int]:
 
 
 def _parse(text: str) -> dict[tuple[int, int, int], float]:
-    """Monomial exponents -> coefficient of a printed polynomial."""
+    """Monomial exponents (a, M, d) -> coefficient of a printed polynomial."""
     terms: dict[tuple[int, int, int], float] = {}
     for tok in text.split():
         m = _TERM.match(tok)
@@ -142,62 +142,87 @@ def _parse(text: str) -> dict[tuple[int, int, int], float]:
 
 
 class _PolySet:
-    """Several polynomials in (a, M[, d]) evaluated together as monomials @ coefficients."""
+    """Polynomials in n variables evaluated together as (monomials [..., n_mono]) @ (coefficients [n_mono, k]).
 
-    def __init__(self, texts: dict[str, str]) -> None:
-        self.names = tuple(texts)
-        parsed = [_parse(t) for t in texts.values()]
-        self.exps = sorted({k for p in parsed for k in p})
-        self.coef = [[p.get(e, 0.0) for p in parsed] for e in self.exps]
-        self.max_exp = [max(e[i] for e in self.exps) for i in range(3)]
-        self._cache: dict[tuple[torch.device, torch.dtype], tuple[Tensor, ...]] = {}
+    ``columns`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output.
+    """
 
-    def _tables(self, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
-        key = (device, dtype)
+    def __init__(self, columns: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
+        self.n_vars = n_vars
+        self.exps = sorted({e for col in columns for e in col})
+        self.coef = [[col.get(e, 0.0) for col in columns] for e in self.exps]
+        self.max_exp = max(max(e) for e in self.exps)
+        self._cache: dict[tuple, tuple[Tensor, Tensor, Tensor]] = {}
+
+    def _tables(self, device: torch.device, dtype: torch.dtype, wrt: int | None) -> tuple[Tensor, Tensor, Tensor]:
+        key = (device, dtype, wrt)
         if key not in self._cache:
-            idx = torch.tensor(self.exps, device=device, dtype=torch.long)  # [n, 3]
-            coef = torch.tensor(self.coef, device=device, dtype=dtype)  # [n, k]
-            # Derivative tables: d/dv of a^i M^j d^k = e_v * monomial with e_v lowered by one.
-            der = []
-            for v in (0, 2):
-                lowered = idx.clone()
-                lowered[:, v] = (lowered[:, v] - 1).clamp(min=0)
-                der.append((lowered, coef * idx[:, v:v + 1].to(dtype)))
-            self._cache[key] = (idx, coef, *der[0], *der[1])
+            idx = torch.tensor(self.exps, dtype=torch.long)  # [n_mono, n_vars]
+            coef = torch.tensor(self.coef, dtype=torch.float64)
+            if wrt is not None:  # d/dv of prod v_i^e_i = e_v v^(e_v - 1) prod_(i != v) v_i^e_i
+                coef = coef * idx[:, wrt:wrt + 1].to(torch.float64)
+                idx = idx.clone()
+                idx[:, wrt] = (idx[:, wrt] - 1).clamp(min=0)
+            # Flat gather index into the stacked power table [..., n_vars * (max_exp + 1)].
+            flat = idx + torch.arange(self.n_vars).unsqueeze(0) * (self.max_exp + 1)
+            exps = torch.arange(self.max_exp + 1, dtype=torch.float64)
+            self._cache[key] = (flat.to(device), coef.to(device=device, dtype=dtype), exps.to(device=device, dtype=dtype))
         return self._cache[key]
 
-    @staticmethod
-    def _monomials(idx: Tensor, a: Tensor, M: Tensor, d: Tensor | None, max_exp: list[int]) -> Tensor:
-        def powers(v: Tensor, n: int) -> Tensor:
-            cols = [torch.ones_like(v), v]
-            for _ in range(n - 1):
-                cols.append(cols[-1] * v)
-            return torch.stack(cols[: n + 1], dim=-1)
-
-        mono = powers(a, max_exp[0])[..., idx[:, 0]] * powers(M, max_exp[1])[..., idx[:, 1]]
-        if d is not None:
-            mono = mono * powers(d, max_exp[2])[..., idx[:, 2]]
-        return mono
-
-    def __call__(self, a: Tensor, M: Tensor, d: Tensor | None = None, wrt: str | None = None) -> Tensor:
-        """Values [..., k] (or their derivative in ``wrt`` = "a" or "d", per deg) of the polynomials."""
-        idx, coef, idx_a, coef_a, idx_d, coef_d = self._tables(a.device, a.dtype)
-        if wrt == "a":
-            idx, coef = idx_a, coef_a
-        elif wrt == "d":
-            idx, coef = idx_d, coef_d
-        return self._monomials(idx, a, M, d, self.max_exp) @ coef
+    def __call__(self, *variables: Tensor, wrt: int | None = None) -> Tensor:
+        """Values [..., k] of the polynomials (or their derivatives in variable number ``wrt``)."""
+        flat, coef, exps = self._tables(variables[0].device, variables[0].dtype, wrt)
+        v = torch.stack(torch.broadcast_tensors(*variables), dim=-1)  # [..., n_vars]
+        powers = torch.pow(v.unsqueeze(-1), exps).flatten(-2)  # [..., n_vars * (max_exp + 1)]
+        mono = powers[..., flat].prod(-1)  # [..., n_mono]
+        return mono @ coef
 
 
-_BASIC_SET = _PolySet(_BASIC)
-_ELEVON_SET = _PolySet(_ELEVON)
-_RUDDER_SET = _PolySet(_RUDDER)
-_RUDDER_CM = _PolySet({"Cm": _RUDDER["Cm"]})
+def _columns() -> tuple[list[dict[tuple[int, ...], float]], tuple[str, ...]]:
+    """Every fit as a column over the variables (a, M, d_left, d_right, d_rudder)."""
+    def lift(terms: dict[tuple[int, int, int], float], slot: int | None, sign: float = 1.0):
+        out = {}
+        for (ea, em, ed), c in terms.items():
+            e = [ea, em, 0, 0, 0]
+            if slot is not None:
+                e[slot] = ed
+            elif ed:
+                raise ValueError("aero fit: a basic term depends on the deflection")
+            out[tuple(e)] = out.get(tuple(e), 0.0) + sign * c
+        return out
+
+    cols, names = [], []
+    for name, text in _BASIC.items():
+        cols.append(lift(_parse(text), None))
+        names.append(name)
+    for name in COEFFS:
+        col: dict[tuple[int, ...], float] = {}
+        for part in (lift(_parse(_ELEVON[name]), 2, _LEFT_SIGN[name]), lift(_parse(_ELEVON[name]), 3),
+                     lift(_parse(_RUDDER[name]), 4)):
+            for e, c in part.items():
+                col[e] = col.get(e, 0.0) + c
+        cols.append(col)
+        names.append(f"{name}_control")
+    # Cm_dr at zero rudder: its Mach/alpha polynomial alone (for the high-Mach artefact correction).
+    cols.append({e: c for e, c in lift(_parse(_RUDDER["Cm"]), 4).items() if e[4] == 0})
+    names.append("Cm_rudder_at_zero")
+    return cols, tuple(names)
 
 
-def _basic(a: Tensor, M: Tensor) -> dict[str, Tensor]:
-    v = _BASIC_SET(a, M)
-    return {name: v[..., i] for i, name in enumerate(_BASIC_SET.names)}
+_COLUMNS, _NAMES = _columns()
+_FITS = _PolySet(_COLUMNS, 5)
+_INDEX = {n: i for i, n in enumerate(_NAMES)}
+_CONTROL = slice(_INDEX["CL_control"], _INDEX["Cn_control"] + 1)
+
+
+def evaluate_fits(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor, wrt: str | None = None
+                  ) -> dict[str, Tensor]:
+    """Every fit at once (a, deflections in deg): the basic and damping polynomials CLa, CDa, CYb, Clb, Clr,
+    Clp, Cma, Cmq, Cnb, Cnp, Cnr, the summed control increments ``<C>_control`` for C in CL..Cn, and
+    ``Cm_rudder_at_zero``. ``wrt`` in {"a", "d_left", "d_right", "d_rudder"} gives derivatives per deg."""
+    slot = {None: None, "a": 0, "d_left": 2, "d_right": 3, "d_rudder": 4}[wrt]
+    v = _FITS(a, M, dl, dr_elevon, drud, wrt=slot)
+    return {n: v[..., i] for i, n in enumerate(_NAMES)}
 
 
 def control_increments(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor,
@@ -207,29 +232,28 @@ def control_increments(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud
     Parameters
     ----------
     a : Tensor, deg;  M : Tensor, Mach;  dl, dr_elevon, drud : Tensor, deg (left, right elevon, rudder)
-    wrt : None, or ``"d"`` for the derivatives per deg of deflection of each surface
+    wrt : None; ``"a"`` for the derivative per deg of alpha; or ``"d"`` for the derivatives per deg of
+        deflection of each surface
 
     Returns
     -------
     dict of Tensor keyed CL, CD, CY, Cl, Cm, Cn; with ``wrt="d"`` each value has a trailing
     dimension of 3 (left elevon, right elevon, rudder).
     """
-    a_, m_ = a.unsqueeze(-1), M.unsqueeze(-1)
-    elev = _ELEVON_SET(a_, m_, torch.stack((dl, dr_elevon), dim=-1), wrt=wrt)  # [..., 2, 6]
-    rud = _RUDDER_SET(a, M, drud, wrt=wrt)  # [..., 6]
-    out = {}
-    for i, name in enumerate(COEFFS):
-        left, right = _LEFT_SIGN[name] * elev[..., 0, i], elev[..., 1, i]
-        if wrt == "d":
-            out[name] = torch.stack((left, right, rud[..., i]), dim=-1)
-        else:
-            out[name] = left + right + rud[..., i]
-    return out
+    if wrt == "d":
+        parts = [_FITS(a, M, dl, dr_elevon, drud, wrt=slot)[..., _CONTROL] for slot in (2, 3, 4)]
+        stacked = torch.stack(parts, dim=-1)  # [..., 6, 3]
+        return {n: stacked[..., i, :] for i, n in enumerate(COEFFS)}
+    v = _FITS(a, M, dl, dr_elevon, drud, wrt=0 if wrt == "a" else None)[..., _CONTROL]
+    return {n: v[..., i] for i, n in enumerate(COEFFS)}
 
 
 def cm_rudder(a: Tensor, M: Tensor, d: Tensor) -> Tensor:
     """Cm_dr(a, M, d) as printed (a, d in deg)."""
-    return _RUDDER_CM(a, M, d)[..., 0]
+    return _CM_RUDDER(a, M, d)[..., 0]
+
+
+_CM_RUDDER = _PolySet([_parse(_RUDDER["Cm"])], 3)
 
 
 def aero_groups(a: Tensor, M: Tensor, beta: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor
@@ -239,23 +263,24 @@ def aero_groups(a: Tensor, M: Tensor, beta: Tensor, dl: Tensor, dr_elevon: Tenso
     Returns
     -------
     dict of Tensor with keys ``<C>_basic`` and ``<C>_control`` for C in CL, CD, CY, Cl, Cm, Cn:
-    the alpha (CL, CD, Cm) or beta (CY, Cl, Cn) term, and the sum of the deflection increments.
+    the alpha (CL, CD, Cm) or beta (CY, Cl, Cn) term, and the sum of the deflection increments; plus
+    the damping derivatives ``Clp, Clr, Cmq, Cnp, Cnr`` and ``Cm_rudder_at_zero``.
     """
-    b = _basic(a, M)
-    basic = {"CL": b["CLa"], "CD": b["CDa"], "CY": b["CYb"] * beta, "Cl": b["Clb"] * beta,
-             "Cm": b["Cma"], "Cn": b["Cnb"] * beta}
-    ctrl = control_increments(a, M, dl, dr_elevon, drud)
-    out: dict[str, Tensor] = {}
+    f = evaluate_fits(a, M, dl, dr_elevon, drud)
+    out = {"CL_basic": f["CLa"], "CD_basic": f["CDa"], "CY_basic": f["CYb"] * beta, "Cl_basic": f["Clb"] * beta,
+           "Cm_basic": f["Cma"], "Cn_basic": f["Cnb"] * beta}
     for name in COEFFS:
-        out[f"{name}_basic"] = basic[name]
-        out[f"{name}_control"] = ctrl[name]
+        out[f"{name}_control"] = f[f"{name}_control"]
+    for name in ("Clp", "Clr", "Cmq", "Cnp", "Cnr", "Cm_rudder_at_zero"):
+        out[name] = f[name]
     return out
 
 
 def damping_derivatives(a: Tensor, M: Tensor) -> dict[str, Tensor]:
     """Rate-damping derivatives per unit pb/2V, q cbar/2V, rb/2V: keys Clp, Clr, Cmq, Cnp, Cnr; a in deg."""
-    b = _basic(a, M)
-    return {k: b[k] for k in ("Clp", "Clr", "Cmq", "Cnp", "Cnr")}
+    z = torch.zeros_like(a)
+    f = evaluate_fits(a, M, z, z, z)
+    return {k: f[k] for k in ("Clp", "Clr", "Cmq", "Cnp", "Cnr")}
 
 
 def aero_coefficients(alpha: Tensor, beta: Tensor, mach: Tensor, delta_left: Tensor,

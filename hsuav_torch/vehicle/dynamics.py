@@ -167,14 +167,9 @@ class WingedCone:
         dict of Tensor [B]: CL, CD, CY, Cl, Cm, Cn (about the mrc).
         """
         alpha, beta, V, p, q, r = x[:, 6], x[:, 7], x[:, 3], x[:, 9], x[:, 10], x[:, 11]
-        d_left, d_right = mix_elevons(u[:, 0], u[:, 1])
-        a, dl, dre, drud, m = alpha * RAD2DEG, d_left * RAD2DEG, d_right * RAD2DEG, u[:, 2] * RAD2DEG, mach
+        a, m, d, _, _ = self._fit_arguments(alpha, mach, u)
+        dl, dre, drud = d.unbind(-1)
         corr = self.aero_corrections
-        if corr.clip:
-            lo, hi = _aero.ALPHA_RANGE_DEG
-            dmax = _aero.DELTA_MAX_DEG
-            a, m = a.clamp(lo, hi), m.clamp(*_aero.MACH_RANGE)
-            dl, dre, drud = dl.clamp(-dmax, dmax), dre.clamp(-dmax, dmax), drud.clamp(-dmax, dmax)
         g = _aero.aero_groups(a, m, beta, dl, dre, drud)
         if corr.remove_deflection_offsets:
             zero = torch.zeros_like(a)
@@ -183,8 +178,8 @@ class WingedCone:
                 g[f"{name}_control"] = g[f"{name}_control"] - offsets[name]
         elif corr.cm_rudder_high_mach:
             blend = ((m - 17.0) * 0.5).clamp(0.0, 1.0)
-            g["Cm_control"] = g["Cm_control"] - blend * _aero.cm_rudder(a, m, torch.zeros_like(a))
-        damp = _aero.damping_derivatives(a, m)
+            g["Cm_control"] = g["Cm_control"] - blend * g["Cm_rudder_at_zero"]
+        damp = g
         k = self.multipliers
         out = {name: k[f"{name}_basic"] * g[f"{name}_basic"] + k[f"{name}_control"] * g[f"{name}_control"]
                for name in _COEFFS}
@@ -222,6 +217,63 @@ class WingedCone:
         yaw = qs * self.span * c["Cn"] + self.x_cg * side
         return {"L": lift, "D": drag, "C": side, "T": thrust, "l": roll, "m": pitch, "n": yaw,
                 "qbar": qbar, "mach": mach, "density": atm["density"], **c}
+
+    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor) -> tuple[Tensor, ...]:
+        """Fit arguments (deg, Mach) and the masks [B] of those inside the clip range (all True unclipped)."""
+        d_left, d_right = mix_elevons(u[:, 0], u[:, 1])
+        a, m = alpha * RAD2DEG, mach
+        d = torch.stack((d_left, d_right, u[:, 2]), dim=-1) * RAD2DEG  # [B, 3]
+        a_in = torch.ones_like(a, dtype=torch.bool)
+        d_in = torch.ones_like(d, dtype=torch.bool)
+        if self.aero_corrections.clip:
+            lo, hi = _aero.ALPHA_RANGE_DEG
+            a_in = (a >= lo) & (a <= hi)
+            d_in = d.abs() <= _aero.DELTA_MAX_DEG
+            a, m = a.clamp(lo, hi), m.clamp(*_aero.MACH_RANGE)
+            d = d.clamp(-_aero.DELTA_MAX_DEG, _aero.DELTA_MAX_DEG)
+        return a, m, d, a_in, d_in
+
+    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """C_L and dC_L/dalpha (per rad) at angle of attack ``alpha`` [B] (rad), Mach [B] and deflections u [B, 4].
+
+        Includes the elevon lift at the given deflections, the corrections and the uncertainty multipliers;
+        used by the flight-path inversion of the controller (Newton on alpha).
+        """
+        a, m, d, a_in, _ = self._fit_arguments(alpha, mach, u)
+        k = self.multipliers
+        f = _aero.evaluate_fits(a, m, d[:, 0], d[:, 1], d[:, 2])
+        f_da = _aero.evaluate_fits(a, m, d[:, 0], d[:, 1], d[:, 2], wrt="a")
+        basic, basic_da, ctrl, ctrl_da = f["CLa"], f_da["CLa"], f["CL_control"], f_da["CL_control"]
+        if self.aero_corrections.remove_deflection_offsets:
+            z = torch.zeros_like(a)
+            ctrl = ctrl - _aero.control_increments(a, m, z, z, z)["CL"]
+            ctrl_da = ctrl_da - _aero.control_increments(a, m, z, z, z, wrt="a")["CL"]
+        cl = k["CL_basic"] * basic + k["CL_control"] * ctrl
+        dcl = (k["CL_basic"] * basic_da + k["CL_control"] * ctrl_da) * RAD2DEG * a_in.to(a.dtype)
+        return cl, dcl
+
+    def control_effectiveness(self, x: Tensor, u: Tensor) -> Tensor:
+        """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4].
+
+        Analytic, from the derivative tables of the fits, with the x_cg transfer terms (DESIGN.md s. 1):
+        pitch row qbar S [cbar dCm + x_cg (dCL cos alpha + dCD sin alpha)]/Iy, yaw row qbar S [b dCn + x_cg dCY]/Iz.
+        A surface clipped at the fits' range has zero effectiveness, as in the plant.
+        """
+        atm = atmosphere(x[:, 0], check=False)
+        V, alpha = x[:, 3], x[:, 6]
+        qs = 0.5 * atm["density"] * V * V * self.s_ref
+        a, m, d, _, d_in = self._fit_arguments(alpha, V / atm["speed_of_sound"], u)
+        der = _aero.control_increments(a, m, d[:, 0], d[:, 1], d[:, 2], wrt="d")  # per deg of L, R, rudder
+        mix = torch.tensor([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 0.0, 1.0]], dtype=x.dtype, device=x.device)
+        scale = d_in.to(x.dtype) * RAD2DEG  # per rad, zero where clipped
+        k = self.multipliers
+        dc = {n: (k[f"{n}_control"].unsqueeze(-1) * der[n] * scale) @ mix.T for n in _COEFFS}  # [B, 3] per (de, da, dr)
+        ca, sa = torch.cos(alpha).unsqueeze(-1), torch.sin(alpha).unsqueeze(-1)
+        qs_, xcg = qs.unsqueeze(-1), self.x_cg.unsqueeze(-1)
+        roll = qs_ * self.span * dc["Cl"] / self.ixx.unsqueeze(-1)
+        pitch = qs_ * (self.chord * dc["Cm"] + xcg * (dc["CL"] * ca + dc["CD"] * sa)) / self.iyy.unsqueeze(-1)
+        yaw = qs_ * (self.span * dc["Cn"] + xcg * dc["CY"]) / self.izz.unsqueeze(-1)
+        return torch.stack((roll, pitch, yaw), dim=-2)
 
     # --- dynamics ---------------------------------------------------------------------------------
     def derivatives(self, x: Tensor, u: Tensor) -> Tensor:

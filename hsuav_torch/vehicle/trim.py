@@ -14,7 +14,7 @@ from . import aero as _aero
 from .atmosphere import atmosphere
 from .dynamics import WingedCone, mix_elevons
 
-__all__ = ["trim", "TrimResult", "turn_body_rates"]
+__all__ = ["trim", "TrimResult", "turn_body_rates", "pitch_trim_elevon"]
 
 UNKNOWNS = ("alpha", "delta_e", "delta_a", "delta_r", "throttle", "turn_rate")
 RESIDUALS = ("V_dot", "gamma_dot", "chi_dot", "alpha_dot", "beta_dot", "mu_dot", "p_dot", "q_dot", "r_dot")
@@ -199,3 +199,39 @@ def _unclipped_float64(plant: WingedCone) -> WingedCone:
     for name in ("mass", "ixx", "iyy", "izz", "x_cg"):
         setattr(out, name, getattr(plant, name).double())
     return out
+
+
+def pitch_trim_elevon(plant: WingedCone, alpha: Tensor, mach: float = 15.0, altitude: float = 33_528.0,
+                      tol: float = 1e-12, max_iter: int = 30) -> Tensor:
+    """Symmetric elevon [B, n] (rad) that zeroes the pitching moment about the c.g. at angles of attack ``alpha``.
+
+    Wings level, beta = 0, no rates, at the speed mach * a(altitude); unclipped fits, so the result
+    shows where +-20 deg stops trimming (alpha is [B, n] or [n], rad). This is the moment-trim curve
+    delta_e(alpha) of the flight envelope: the trimmable alpha range is where |delta_e| <= 20 deg.
+    """
+    work = _unclipped_float64(plant)
+    B = work.batch_size
+    alpha = torch.as_tensor(alpha, dtype=torch.float64, device=work.device)
+    alpha = alpha.expand(B, -1) if alpha.dim() == 1 else alpha
+    n = alpha.shape[1]
+    V = mach * atmosphere(torch.tensor(float(altitude), dtype=torch.float64))["speed_of_sound"].item()
+    x = torch.zeros(B * n, 12, dtype=torch.float64, device=work.device)
+    x[:, 0], x[:, 3], x[:, 6] = altitude, V, alpha.reshape(-1)
+    rep = _repeat(work, n)
+    de = torch.full((B * n,), math.radians(-8.0), dtype=torch.float64, device=work.device)
+
+    def q_dot(d: Tensor) -> Tensor:
+        u = torch.stack((d, torch.zeros_like(d), torch.zeros_like(d), torch.full_like(d, 0.3)), -1)
+        return rep.derivatives(x, u)[:, 10]
+
+    for _ in range(max_iter):
+        f, df = torch.func.jvp(q_dot, (de,), (torch.ones_like(de),))
+        de = de - f / df
+        if float(f.abs().max()) < tol:
+            break
+    return de.reshape(B, n)
+
+
+def _repeat(plant: WingedCone, n: int) -> WingedCone:
+    """The plant with every environment repeated n times (environment-major)."""
+    return plant.select(torch.arange(plant.batch_size).repeat_interleave(n))

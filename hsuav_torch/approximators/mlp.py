@@ -1,0 +1,90 @@
+"""The paper's multilayer neural network: both layers tuned by the sigma-modified laws (eqs. 15-16, 22-24)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ..errors import ConfigError
+from .base import Approximator
+
+__all__ = ["MLP", "ACTIVATIONS"]
+
+ACTIVATIONS = ("sigmoid", "tanh")
+
+
+class MLP(Approximator):
+    """N(X) = W^T S(V^T Xb), Xb = [X; 1], W [B, n_h, n_out], V [B, n_in + 1, n_h].
+
+    Laws as corrected in DESIGN.md s. 4, with S' = diag(dS/d.) at V^T Xb::
+
+        W_dot = Gamma_w [(S - S' V^T Xb) z^T - sigma_w W]
+        V_dot = Gamma_v [Xb z^T W^T S' - sigma_v V]
+        v     = z (|Xb|^2 |S' W|_F^2 + |S' V^T Xb|^2 + c0) / eta          (eq. 24 form)
+
+    Parameters
+    ----------
+    hidden : int, hidden units n_h.
+    activation : ``"sigmoid"`` (S = 1/(1 + e^-x), S' = S (1 - S)) or ``"tanh"``.
+    gamma_v, sigma_v : gain and leakage of V.
+    init_scale : float, V starts uniform in [-init_scale, init_scale] (drawn from ``seed``, the same
+        for every environment); W starts at zero, so N = 0 at t = 0.
+    seed : int.  Others as :class:`Approximator`.
+    """
+
+    def __init__(self, n_in: int, n_out: int, batch_size: int, hidden: int = 8, activation: str = "sigmoid",
+                 gamma_v: float = 1.0, sigma_v: float = 0.01, init_scale: float = 0.5, seed: int = 0,
+                 dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **kw) -> None:
+        super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
+        if activation not in ACTIVATIONS:
+            raise ConfigError("approximator.activation", activation, f"one of {list(ACTIVATIONS)}")
+        if not (isinstance(hidden, int) and hidden >= 1):
+            raise ConfigError("approximator.hidden", hidden, "an integer >= 1")
+        if not gamma_v > 0:
+            raise ConfigError("approximator.gamma_v", gamma_v, "a positive number")
+        self.activation, self.gamma_v, self.sigma_v = activation, float(gamma_v), float(sigma_v)
+        g = torch.Generator().manual_seed(int(seed))
+        v0 = (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
+        self.register_buffer("V_init", v0.to(device=device, dtype=dtype))
+        self.register_buffer("V", self.V_init.expand(batch_size, -1, -1).clone())
+        self.register_buffer("W", torch.zeros(batch_size, hidden, n_out, dtype=dtype, device=device))
+
+    def _gains(self) -> dict[str, float]:
+        return {"W": self.gamma_w, "V": self.gamma_v}
+
+    def _deviation(self, name: str) -> Tensor:
+        return self.V - self.V_init if name == "V" else self.W
+
+    def _hidden(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        xb = torch.cat((X, torch.ones_like(X[:, :1])), dim=-1)  # [B, n_in + 1]
+        a = torch.einsum("bi,bih->bh", xb, self.V)  # V^T Xb
+        if self.activation == "sigmoid":
+            S = torch.sigmoid(a)
+            dS = S * (1.0 - S)
+        else:
+            S = torch.tanh(a)
+            dS = 1.0 - S * S
+        return xb, a, S, dS
+
+    def forward(self, X: Tensor) -> Tensor:
+        _, _, S, _ = self._hidden(X)
+        return torch.einsum("bh,bho->bo", S, self.W)
+
+    @torch.no_grad()
+    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
+        xb, a, S, dS = self._hidden(X)
+        kw = self._rate_scale(S, dt, self.gamma_w, active)
+        kv = self._rate_scale(S, dt, self.gamma_v, active)
+        wz = torch.einsum("bho,bo->bh", self.W, z)  # W z
+        dW = kw * ((S - dS * a).unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
+        dV = kv * (xb.unsqueeze(-1) * (dS * wz).unsqueeze(1) - self._leak(z, self.sigma_v) * self.V)
+        self.W += dW
+        self.V += dV
+
+    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+        if not self.use_robust:
+            return torch.zeros_like(z)
+        xb, a, _, dS = self._hidden(X)
+        sw = (dS.unsqueeze(-1) * self.W).flatten(1).pow(2).sum(1)  # |S' W|_F^2
+        gain = (xb.pow(2).sum(1) * sw + (dS * a).pow(2).sum(1) + self.c0) / self.eta
+        return z * gain.unsqueeze(-1)

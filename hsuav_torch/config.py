@@ -1,0 +1,260 @@
+"""Structured configuration: the schema of every Hydra config group, with validation.
+
+The dataclasses are registered in Hydra's ConfigStore by :mod:`hsuav_torch.experiment.app`, so a
+typo or a wrong type is rejected at start-up with the key named; :func:`validate` checks ranges.
+Angles in configs are in degrees where the name says ``_deg``; everything else is SI.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import ConfigError
+
+__all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
+           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ExperimentConfig", "validate"]
+
+
+@dataclass
+class LoopApproximatorConfig:
+    """Approximator of one backstepping step (see :mod:`hsuav_torch.approximators`).
+
+    ``inputs`` name the features X (see ``hsuav_torch.control.dsc.FEATURES``), each divided by its
+    ``scales`` entry (SI units, rad) so that X is O(1); the RBF centres lie on a grid over [-1, 1].
+    """
+
+    kind: str = "mlp"
+    inputs: list[str] = field(default_factory=lambda: ["alpha", "beta", "mu"])
+    scales: list[float] = field(default_factory=lambda: [0.035, 0.0175, 0.35])
+    hidden: int = 8
+    activation: str = "sigmoid"
+    init_scale: float = 0.5
+    centres_per_dim: int = 3
+    width: float = 1.0
+    gamma_w: float = 10.0
+    gamma_v: float = 1.0
+    gamma_c: float = 0.5
+    gamma_s: float = 0.1
+    sigma_w: float = 0.01
+    sigma_v: float = 0.01
+    sigma_c: float = 0.01
+    sigma_s: float = 0.01
+    modification: str = "sigma"
+    normalize: bool = False
+    freeze_on_saturation: bool = False
+    robust: bool = True
+    eta: float = 1.0
+    c0: float = 0.5
+
+
+def _loop1() -> LoopApproximatorConfig:
+    return LoopApproximatorConfig(inputs=["z_gamma", "z_chi", "alpha", "mu"], scales=[0.0035, 0.0035, 0.035, 0.35],
+                                  gamma_w=1.0, gamma_v=0.1, c0=0.5)
+
+
+def _loop3() -> LoopApproximatorConfig:
+    return LoopApproximatorConfig(inputs=["alpha", "beta", "delta_e"], scales=[0.035, 0.0175, 0.087], c0=2.0)
+
+
+@dataclass
+class ApproximatorConfig:
+    """One approximator per step: loop1 (flight path -> alpha_d, mu_d), loop2 (attitude), loop3 (rates)."""
+
+    name: str = "mlp"
+    loop1: LoopApproximatorConfig = field(default_factory=_loop1)
+    loop2: LoopApproximatorConfig = field(default_factory=LoopApproximatorConfig)
+    loop3: LoopApproximatorConfig = field(default_factory=_loop3)
+
+
+@dataclass
+class ControllerConfig:
+    """Dynamic surface backstepping controller (DESIGN.md s. 3).
+
+    Gains in 1/s; time constants in s. The paper's l1 = 11, l2 = 13 are read as k2, k3.
+    """
+
+    dt: float = 0.002  # controller period (s), a multiple of sim.dt
+    k1: float = 0.5
+    k2: float = 11.0
+    k3: float = 13.0
+    tau2: float = 0.02
+    tau3: float = 0.02
+    tau_delta: float = 2.0  # low-pass of the measured deflection in the alpha inversion
+    k_v: float = 0.5  # speed loop P gain (1/s)
+    k_vi: float = 0.05  # speed loop I gain (1/s^2)
+    prefilter_omega: float = 2.0  # rad/s, second-order command prefilter
+    prefilter_zeta: float = 1.0
+    alpha_min_deg: float = -1.0  # clip of alpha_d: the trimmable range
+    alpha_max_deg: float = 2.5
+    mu_max_deg: float = 30.0
+    newton_iterations: int = 3
+
+
+@dataclass
+class ScenarioConfig:
+    """A command scenario from :data:`hsuav_torch.sim.scenarios.SCENARIOS`, with its own parameters.
+
+    The scenario fixes the controller mode: ``attitude`` ([alpha, beta, mu] commands) or
+    ``flight_path`` ([gamma, chi] commands through step 1)."""
+
+    name: str = "manoeuvre"
+    mach: float = 15.0
+    altitude: float = 33_528.0
+    duration: float = 30.0
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SimConfig:
+    dt: float = 0.002  # plant step (s)
+    duration: float | None = None  # s; None: the scenario's duration
+    batch_size: int = 1
+    device: str = "cpu"
+    dtype: str = "float64"
+    log_dt: float = 0.02  # s between logged samples; 0 disables trajectory logging
+    integrator: str = "rk4"
+    progress: bool = False
+
+
+@dataclass
+class VehicleConfig:
+    preset: str = "light"
+    aero_corrections: bool = True
+
+
+@dataclass
+class UncertaintyConfig:
+    ranges: dict[str, float] = field(default_factory=dict)
+    distribution: str = "uniform"
+
+
+@dataclass
+class ActuatorConfig:
+    tau: float = 0.018
+    max_deflection_deg: float = 20.0
+    max_rate_deg_s: float = 573.0
+
+
+@dataclass
+class LoggerConfig:
+    """What a run writes besides metrics.json."""
+
+    tensorboard: bool = True
+    figures: bool = True
+    histograms: int = 50  # W3 histograms over the run
+
+
+@dataclass
+class ExperimentConfig:
+    seed: int = 0
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    approximator: ApproximatorConfig = field(default_factory=ApproximatorConfig)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def _finite(key: str, v: Any) -> None:
+    if isinstance(v, bool):
+        return
+    if isinstance(v, (int, float)) and not math.isfinite(v):
+        raise ConfigError(key, v, "a finite number")
+
+
+def _positive(key: str, v: Any) -> None:
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+        raise ConfigError(key, v, "a positive finite number")
+
+
+def validate(cfg: ExperimentConfig) -> None:
+    """Check every range of ``cfg``; raises :class:`ConfigError` naming the key, the value and the range."""
+    from .approximators import APPROXIMATORS
+    from .approximators.base import MODIFICATIONS
+    from .approximators.mlp import ACTIVATIONS
+    from .control.dsc import FEATURES
+    from .sim.integrators import INTEGRATORS
+    from .sim.scenarios import SCENARIOS
+
+    def walk(prefix: str, obj: Any) -> None:
+        items = obj.__dict__.items() if hasattr(obj, "__dataclass_fields__") else (
+            obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ())
+        for k, v in items:
+            key = f"{prefix}.{k}" if prefix else str(k)
+            _finite(key, v)
+            walk(key, v)
+
+    walk("", cfg)
+    c, s = cfg.controller, cfg.sim
+    for key in ("dt", "k1", "k2", "k3", "tau2", "tau3", "tau_delta", "k_v", "prefilter_omega", "prefilter_zeta"):
+        _positive(f"controller.{key}", getattr(c, key))
+    if c.k_vi < 0:
+        raise ConfigError("controller.k_vi", c.k_vi, "a number >= 0")
+    if not c.alpha_min_deg < c.alpha_max_deg:
+        raise ConfigError("controller.alpha_max_deg", c.alpha_max_deg, f"> controller.alpha_min_deg = {c.alpha_min_deg}")
+    if not 0 < c.mu_max_deg < 85:
+        raise ConfigError("controller.mu_max_deg", c.mu_max_deg, "in (0, 85) deg")
+    if cfg.logger.histograms < 1:
+        raise ConfigError("logger.histograms", cfg.logger.histograms, "an integer >= 1")
+    if not (isinstance(c.newton_iterations, int) and c.newton_iterations >= 1):
+        raise ConfigError("controller.newton_iterations", c.newton_iterations, "an integer >= 1")
+    _positive("sim.dt", s.dt)
+    ratio = c.dt / s.dt
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        raise ConfigError("controller.dt", c.dt, f"a positive integer multiple of sim.dt = {s.dt}")
+    for key, tau in (("controller.tau2", c.tau2), ("controller.tau3", c.tau3)):
+        if tau < s.dt:
+            raise ConfigError(key, tau, f">= sim.dt = {s.dt} s (a filter faster than the step is not resolved)")
+    if not (isinstance(s.batch_size, int) and s.batch_size >= 1):
+        raise ConfigError("sim.batch_size", s.batch_size, "an integer >= 1")
+    if s.dtype not in ("float32", "float64"):
+        raise ConfigError("sim.dtype", s.dtype, "'float32' or 'float64'")
+    if s.integrator not in INTEGRATORS:
+        raise ConfigError("sim.integrator", s.integrator, f"one of {sorted(INTEGRATORS)}")
+    if s.log_dt < 0:
+        raise ConfigError("sim.log_dt", s.log_dt, "a number >= 0 (0: no trajectory logging)")
+    if s.duration is not None:
+        _positive("sim.duration", s.duration)
+    if not (s.device == "cpu" or s.device.startswith("cuda")):
+        raise ConfigError("sim.device", s.device, "'cpu' or 'cuda[:N]'")
+    if s.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError("sim.device", s.device, "an available device (torch.cuda.is_available() is False)")
+    if cfg.scenario.name not in SCENARIOS:
+        raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}")
+    _positive("scenario.mach", cfg.scenario.mach)
+    _positive("scenario.duration", cfg.scenario.duration)
+    if not 0 <= cfg.scenario.altitude <= 80_000:
+        raise ConfigError("scenario.altitude", cfg.scenario.altitude, "in [0, 80000] m")
+    for loop in ("loop1", "loop2", "loop3"):
+        a: LoopApproximatorConfig = getattr(cfg.approximator, loop)
+        p = f"approximator.{loop}"
+        if a.kind not in APPROXIMATORS:
+            raise ConfigError(f"{p}.kind", a.kind, f"one of {sorted(APPROXIMATORS)}")
+        if a.modification not in MODIFICATIONS:
+            raise ConfigError(f"{p}.modification", a.modification, f"one of {list(MODIFICATIONS)}")
+        if a.activation not in ACTIVATIONS:
+            raise ConfigError(f"{p}.activation", a.activation, f"one of {list(ACTIVATIONS)}")
+        for name in a.inputs:
+            if name not in FEATURES:
+                raise ConfigError(f"{p}.inputs", name, f"feature names from {sorted(FEATURES)}")
+        if len(a.scales) != len(a.inputs) or not a.inputs:
+            raise ConfigError(f"{p}.scales", list(a.scales), f"{len(a.inputs)} positive scales, one per input")
+        for i, v in enumerate(a.scales):
+            _positive(f"{p}.scales[{i}]", v)
+        for key in ("gamma_w", "gamma_v", "gamma_c", "gamma_s", "eta", "width", "init_scale"):
+            _positive(f"{p}.{key}", getattr(a, key))
+        for key in ("sigma_w", "sigma_v", "sigma_c", "sigma_s", "c0"):
+            if getattr(a, key) < 0:
+                raise ConfigError(f"{p}.{key}", getattr(a, key), "a number >= 0")
+        for key in ("hidden", "centres_per_dim"):
+            if not (isinstance(getattr(a, key), int) and getattr(a, key) >= 1):
+                raise ConfigError(f"{p}.{key}", getattr(a, key), "an integer >= 1")
+    for key in ("tau", "max_deflection_deg", "max_rate_deg_s"):
+        _positive(f"actuator.{key}", getattr(cfg.actuator, key))

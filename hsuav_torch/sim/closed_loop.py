@@ -1,0 +1,193 @@
+"""Closed-loop simulation: plant + actuators + controller for a batch, at the controller's own rate."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
+
+from ..config import ExperimentConfig, validate
+from ..control.dsc import DynamicSurfaceController
+from ..errors import ConfigError
+from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
+from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
+from .metrics import DIVERGENCE_REASONS, StreamingMetrics
+from .plant import ActuatedPlant
+from .result import SignalRecorder, SimResult
+from .scenarios import get_scenario
+
+__all__ = ["simulate", "as_experiment_config", "build"]
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+# Envelope beyond which an environment counts as diverged (and is frozen).
+ENVELOPE = {"alpha_deg": 30.0, "beta_deg": 20.0, "rate_rad_s": 3.0, "mach": (2.0, 30.0), "altitude_m": (0.0, 86_000.0)}
+
+
+def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> ExperimentConfig:
+    """A validated :class:`ExperimentConfig` from a dataclass, an OmegaConf object or a dict."""
+    if not isinstance(cfg, ExperimentConfig):
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(ExperimentConfig), cfg)
+        except Exception as err:  # omegaconf's ValidationError / ConfigKeyError name the key
+            raise ConfigError(getattr(err, "full_key", "config"), getattr(err, "object_type_str", "?"),
+                              str(err).splitlines()[0]) from err
+        cfg = OmegaConf.to_object(merged)
+    validate(cfg)
+    return cfg
+
+
+def build(cfg: ExperimentConfig):
+    """Plant, actuated plant, controller, scenario and nominal trim of a validated config."""
+    dtype = DTYPES[cfg.sim.dtype]
+    vehicle = WingedCone(cfg.vehicle.preset, cfg.sim.batch_size,
+                         UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution), cfg.seed,
+                         cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype)
+    tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
+    scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
+    act = ActuatorParams(**vars(cfg.actuator))
+    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator)
+    loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
+    controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
+                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed)
+    return vehicle, plant, controller, scenario, tr
+
+
+def _commands(scenario, t: float, tr, B: int, like: Tensor) -> dict[str, Tensor]:
+    c = scenario.commands(t, tr)
+    full = lambda v: torch.full((B,), float(v), dtype=like.dtype, device=like.device)  # noqa: E731
+    out = {"V_c": full(c["V_c"]), "beta_c": full(c["beta_c"])}
+    if scenario.mode == "attitude":
+        out["x2c"] = torch.stack((full(c["alpha_c"]), full(c["beta_c"]), full(c["mu_c"])), -1)
+    else:
+        out["x1c"] = torch.stack((full(c["gamma_c"]), full(c["chi_c"])), -1)
+    return out
+
+
+def _divergence(x: Tensor) -> tuple[Tensor, Tensor]:
+    """(diverged [B] bool, reason index [B]) from the envelope checks."""
+    from ..vehicle.atmosphere import atmosphere
+
+    mach = x[:, 3] / atmosphere(x[:, 0].clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
+    checks = (~torch.isfinite(x).all(-1),
+              x[:, 6].abs() > math.radians(ENVELOPE["alpha_deg"]),
+              x[:, 7].abs() > math.radians(ENVELOPE["beta_deg"]),
+              x[:, 9:12].abs().amax(-1) > ENVELOPE["rate_rad_s"],
+              (mach < ENVELOPE["mach"][0]) | (mach > ENVELOPE["mach"][1]),
+              (x[:, 0] < ENVELOPE["altitude_m"][0]) | (x[:, 0] > ENVELOPE["altitude_m"][1]))
+    stacked = torch.stack(checks, -1)
+    return stacked.any(-1), torch.where(stacked.any(-1), stacked.long().argmax(-1), torch.full_like(x[:, 0], -1).long())
+
+
+def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) -> SimResult:
+    """Run plant + actuators + controller for a batch and return signals and metrics.
+
+    Parameters
+    ----------
+    cfg : ExperimentConfig, OmegaConf object or dict (merged onto the defaults, validated first).
+    progress : optional callable (fraction done) for a progress bar.
+
+    Returns
+    -------
+    SimResult
+        ``signals`` decimated to ``sim.log_dt`` (x, u, u_cmd, references, z1/z2/z3, approximator
+        outputs, weight norms, lyapunov, W3 of environment 0), ``metrics`` per environment (see
+        :class:`~hsuav_torch.sim.metrics.StreamingMetrics`), ``info`` with wall time, env-steps, trim and
+        the divergence record of each diverged environment (time, reason, state).
+    """
+    cfg = as_experiment_config(cfg)
+    vehicle, plant, ctrl, scenario, tr = build(cfg)
+    B, dtype, dev = cfg.sim.batch_size, DTYPES[cfg.sim.dtype], vehicle.device
+    dt, dtc = cfg.sim.dt, cfg.controller.dt
+    n_sub = round(dtc / dt)
+    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    n_ctrl = round(duration / dtc)
+    every = round(cfg.sim.log_dt / dtc) if cfg.sim.log_dt > 0 else 0
+    every = max(every, 1) if cfg.sim.log_dt > 0 else 0
+    x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
+    u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
+    s = plant.initial_state(x0, u_trim)
+    ctrl.reset(x0, u_trim)
+    channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else ("gamma", "chi", "alpha", "beta", "mu", "V")
+    metrics = StreamingMetrics(channels, B, dev)
+    rec = SignalRecorder(n_ctrl // every + 1) if every else None
+    u_prev = u_trim.clone()
+    records: list[dict] = []
+    interrupted = None
+    start = time.perf_counter()
+    k = 0
+    with torch.inference_mode():
+        try:
+            for k in range(n_ctrl + 1):
+                t = k * dtc
+                x, u_meas = plant.split(s)
+                cmd = _commands(scenario, t, tr, B, x)
+                u_cmd, tel = ctrl.step(x, u_meas, cmd, dtc)
+                refs = torch.cat((tel["ref1"], tel["x2d"]), -1) if "ref1" in tel else tel["x2d"]
+                errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
+                        "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
+                if "z1" in tel:
+                    errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
+                metrics.update(errs, u_meas[:, :3] - u_trim[:, :3], (u_meas[:, :3] - u_prev[:, :3]) / dtc,
+                               tel["saturated"])
+                u_prev = u_meas
+                if rec is not None and k % every == 0:
+                    _record(rec, t, x, u_meas, u_cmd, cmd, tel, ctrl, refs)
+                if k == n_ctrl:
+                    break
+                s_old = s
+                for _ in range(n_sub):
+                    s = plant.step(s, u_cmd, dt, warn=True)
+                div, reason = _divergence(s[:, :12])
+                new = div & ~metrics.diverged
+                if bool(new.any()):
+                    for i in torch.nonzero(new).flatten().tolist():
+                        records.append({"env": i, "time_s": t + dtc, "reason": DIVERGENCE_REASONS[int(reason[i])],
+                                        "state": dict(zip(STATE_NAMES, s_old[i, :12].double().tolist()))})
+                    metrics.mark_diverged(new, t + dtc, reason)
+                s = torch.where(metrics.diverged.unsqueeze(-1), s_old, s)  # frozen where diverged
+                if progress is not None and k % 500 == 0:
+                    progress(k / n_ctrl)
+        except KeyboardInterrupt as err:
+            interrupted = err
+    wall = time.perf_counter() - start
+    info = {"wall_time_s": wall, "env_steps": B * k * n_sub, "controller_steps": k, "t_end_s": k * dtc,
+            "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
+                     "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
+            "scenario": scenario.description, "mode": scenario.mode, "divergences": records,
+            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": channels}
+    base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
+    base.metrics = metrics.per_env()
+    base.partial = interrupted is not None or k < n_ctrl
+    base.info = info
+    if interrupted is not None:
+        base.info["interrupted"] = True
+    return base
+
+
+def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],
+            tel: dict[str, Tensor], ctrl: DynamicSurfaceController, refs: Tensor) -> None:
+    x2 = ("alpha", "beta", "mu")
+    sig = {"x": (x, STATE_NAMES), "u": (u, INPUT_NAMES), "u_cmd": (u_cmd, INPUT_NAMES),
+           "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),
+           "z3": (tel["z3"], ("p", "q", "r")), "N2": (tel["N2"], x2), "N3": (tel["N3"], ("p", "q", "r")),
+           "r2": (tel["r2"], x2), "v3": (tel["v3"], ("p", "q", "r")),
+           "lyapunov": (ctrl.lyapunov(tel).unsqueeze(-1), ("V",))}
+    if "x2c" in cmd:
+        sig["x2c"] = (cmd["x2c"], x2)
+    if "x1c" in cmd:
+        sig["x1c"] = (cmd["x1c"], ("gamma", "chi"))
+        sig["ref1"] = (tel["ref1"], ("gamma", "chi"))
+        sig["z1"] = (tel["z1"], ("gamma", "chi"))
+        sig["N1"] = (tel["N1"], ("alpha", "mu"))
+    for loop, a in ctrl.approx.items():
+        norms = a.weight_norms()
+        if norms:
+            sig[f"weight_norm_{loop}"] = (torch.stack(list(norms.values()), -1), tuple(norms))
+    w3 = getattr(ctrl.approx["loop3"], "W", None)
+    if w3 is not None:
+        sig["W3_env0"] = (w3[:1].flatten(1), tuple(f"w{i}_{j}" for i in range(w3.shape[1]) for j in range(w3.shape[2])))
+    rec.record(t, **sig)

@@ -1,0 +1,74 @@
+"""The Hydra app end to end: outputs, metrics.json shape, TensorBoard events read back, bad configs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+ROOT = Path(__file__).resolve().parents[1]
+S = {"mean", "std", "p50", "p95", "max"}
+
+
+def _run(*overrides: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hsuav_torch.run", *overrides], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    proc = _run("sim.duration=1.0", "sim.batch_size=3", "uncertainty=moderate", "sim.log_dt=0.01",
+                f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_run_writes_metrics_figures_and_events(run_dir: Path) -> None:
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert m["n_envs"] == 3 and m["n_diverged"] == 0 and m["partial"] is False
+    assert m["env_steps"] == 3 * 500 and m["wall_time_s"] > 0
+    assert set(m["channels"]) == {"alpha", "beta", "mu", "V"}  # attitude mode: gamma, chi not commanded
+    assert set(m["channels"]["alpha"]) == {"rms_deg", "max_abs_deg"} and set(m["channels"]["alpha"]["rms_deg"]) == S
+    assert set(m["channels"]["V"]) == {"rms", "max_abs"}
+    assert set(m["control"]) == {"effort_rms_deg", "rate_rms_deg_s", "saturation_fraction"}
+    assert m["seed"] == 0 and m["provenance"]["versions"]["torch"] and "git_commit" in m["provenance"]
+    assert m["config"]["uncertainty"]["ranges"]["aero"] == 0.2
+    assert json.loads((run_dir / "config_resolved.json").read_text())["sim"]["batch_size"] == 3
+    for name in ("fig1_gamma", "fig2_p", "fig3_alpha", "fig4_beta", "fig5_q", "fig6_r", "fig7_W3",
+                 "control_surfaces", "tracking_errors"):
+        assert (run_dir / "figures" / f"{name}.png").stat().st_size > 10_000, name
+
+
+def test_tensorboard_events_hold_w3_and_signals(run_dir: Path) -> None:
+    acc = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"histograms": 0, "scalars": 0, "images": 0})
+    acc.Reload()
+    tags = acc.Tags()
+    assert "weights/W3" in tags["histograms"]
+    hist = acc.Histograms("weights/W3")
+    assert len(hist) >= 10 and hist[-1].histogram_value.num == 8 * 3  # 8 hidden units x 3 outputs
+    for tag in ("x/alpha", "x2d/alpha", "z3/q", "u/delta_e", "lyapunov/V", "weights/W3/w0_0",
+                "weights/loop3/W_norm", "metrics/alpha_rms_deg/mean"):
+        assert tag in tags["scalars"], tag
+    alpha = acc.Scalars("x/alpha")
+    assert alpha[0].step == 0 and abs(alpha[0].value - 1.154) < 1e-3  # deg, the trim
+    assert len(alpha) == 101
+    assert any(t.startswith("figures/fig7_W3") for t in tags["images"])
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert acc.Scalars("metrics/alpha_rms_deg/mean")[0].value == pytest.approx(m["channels"]["alpha"]["rms_deg"]["mean"],
+                                                                                rel=1e-6)
+
+
+@pytest.mark.parametrize("override, key", [("sim.dt=-1", "sim.dt"), ("approximator=foo", "approximator"),
+                                           ("controller.k2=abc", "controller.k2"),
+                                           ("controller.k22=1", "controller.k22"),
+                                           ("controller.dt=0.003", "controller.dt")])
+def test_bad_config_fails_before_simulating(override: str, key: str, tmp_path: Path) -> None:
+    proc = _run(override, f"hydra.run.dir={tmp_path}")
+    assert proc.returncode != 0
+    assert key in proc.stderr + proc.stdout
+    assert not (tmp_path / "metrics.json").exists()

@@ -1,0 +1,69 @@
+"""Closed loop: Monte-Carlo robustness with every approximator, and the paper's flight-path scenario."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from hsuav_torch.approximators import APPROXIMATORS
+from hsuav_torch.config import ExperimentConfig
+from hsuav_torch.sim.closed_loop import simulate
+
+MODERATE = {"aero": 0.2, "mass": 0.1, "inertia": 0.1}
+
+
+def _cfg(kind: str, scenario: str = "manoeuvre", duration: float = 20.0, batch: int = 32, log_dt: float = 0.0,
+         uncertainty: dict | None = None) -> ExperimentConfig:
+    cfg = ExperimentConfig()
+    cfg.scenario.name = scenario
+    cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = duration, batch, log_dt
+    cfg.uncertainty.ranges = dict(MODERATE if uncertainty is None else uncertainty)
+    gains = {"rbf": (1.0, 4.0, 10.0), "rbf_full": (1.0, 4.0, 10.0), "mlp": (1.0, 10.0, 10.0), "none": (1.0, 1.0, 1.0)}
+    for loop, g in zip(("loop1", "loop2", "loop3"), gains[kind]):
+        getattr(cfg.approximator, loop).kind = kind
+        getattr(cfg.approximator, loop).gamma_w = g
+    cfg.approximator.name = kind
+    return cfg
+
+
+@pytest.fixture
+def monte_carlo(shared_cache):
+    """Metrics of 32 uncertain environments (+-20 % aero, +-10 % mass and inertia, seed 0), attitude mode,
+    20 s, per approximator; each simulated once per session however the tests are distributed."""
+    return lambda kind: shared_cache(f"monte_carlo_{kind}", lambda: simulate(_cfg(kind)).metrics)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(APPROXIMATORS))
+def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
+    m = monte_carlo(kind)
+    assert m["diverged"].sum().item() == 0
+    assert float(m["alpha_max_abs_deg"].max()) < 0.5  # commands step by 0.25 deg
+    assert float(m["mu_max_abs_deg"].max()) < 2.0  # bank reversals of 30 deg
+    assert float(m["beta_max_abs_deg"].max()) < 0.2
+    assert torch.isfinite(m["alpha_rms_deg"]).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["mlp", "rbf"])
+def test_neural_approximators_reduce_alpha_error(monte_carlo, kind: str) -> None:
+    assert monte_carlo(kind)["alpha_rms_deg"].mean() < monte_carlo("none")["alpha_rms_deg"].mean()
+
+
+@pytest.mark.slow
+def test_paper_scenario_tracks_gamma() -> None:
+    r = simulate(_cfg("mlp", scenario="paper", duration=30.0, batch=4, log_dt=0.1))
+    assert r.metrics["diverged"].sum().item() == 0
+    gamma = r.signal("x", "gamma")[-1]
+    assert torch.allclose(gamma, torch.full_like(gamma, math.radians(1.0)), atol=math.radians(0.1))
+    assert float(r.metrics["gamma_rms_deg"].max()) < 0.1
+
+
+def test_single_environment_nominal_run_is_accurate() -> None:
+    r = simulate(_cfg("mlp", duration=4.0, batch=1, log_dt=0.02, uncertainty={}))
+    assert r.metrics["alpha_max_abs_deg"].item() < 0.05
+    assert r.signals["x"].shape[1] == 1 and r.time[-1].item() == pytest.approx(4.0)
+    for name in ("x", "u", "u_cmd", "x2d", "x3d", "z2", "z3", "N2", "N3", "lyapunov", "W3_env0"):
+        assert name in r.signals and torch.isfinite(r.signals[name]).all(), name
