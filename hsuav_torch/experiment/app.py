@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import sys
+import traceback
 from pathlib import Path
 
 import hydra
@@ -21,7 +22,6 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from ..config import ExperimentConfig
-from ..errors import ConfigError
 from ..sim.closed_loop import as_experiment_config, simulate
 from .figures import paper_figures
 from .provenance import provenance
@@ -97,8 +97,12 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
 @hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/)."""
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        run_experiment(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except ConfigError as err:
-        log.error("%s", err)
+        run_experiment(cfg, out_dir)
+    except Exception as err:
+        # Recorded for the comparison tool; Hydra reports the failure and goes on with the other jobs.
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "error.txt").write_text("".join(traceback.format_exception(err)))
+        log.error("%s: %s", type(err).__name__, err)
         raise

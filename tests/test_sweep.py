@@ -1,0 +1,56 @@
+"""Hydra multirun with the joblib and submitit_local launchers, a failing job, and the comparison tool."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hsuav_torch import compare
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["sim.duration=0.3", "sim.batch_size=2", "uncertainty=moderate", "logger=none", "sim.progress=false"]
+
+
+def _multirun(sweep: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hsuav_torch.run", "-m", *args, *SMALL, f"hydra.sweep.dir={sweep}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_joblib_multirun_and_comparison(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    proc = _multirun(sweep, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "approximator=none,rbf", "seed=0,1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.glob("*/metrics.json"))) == 4
+    assert compare.main([str(sweep), "--out", str(tmp_path / "cmp")]) == 0
+    md = (tmp_path / "cmp" / "comparison.md").read_text()
+    assert "approximator=none" in md and "approximator=rbf" in md
+    rows = list(csv.DictReader(open(tmp_path / "cmp" / "comparison.csv")))
+    assert {r["group"] for r in rows} == {"approximator=none", "approximator=rbf"}
+    assert all(r["runs"] == "2" and r["envs"] == "4" for r in rows)
+    assert all(float(r["alpha_rms_deg_mean"]) > 0 for r in rows)
+    assert (tmp_path / "cmp" / "comparison.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_failed_job_keeps_the_others_and_is_reported(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    # controller.dt=0.003 is not a multiple of sim.dt: that job fails validation, the other runs.
+    proc = _multirun(sweep, "controller.dt=0.002,0.003")
+    assert proc.returncode != 0
+    assert len(list(sweep.glob("*/metrics.json"))) == 1
+    assert compare.main([str(sweep)]) == 1
+    md = (sweep / "comparison.md").read_text()
+    assert "Failed jobs (1)" in md and "controller.dt" in md
+
+
+@pytest.mark.slow
+def test_submitit_local_launcher(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    proc = _multirun(sweep, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10", "approximator=none,mlp")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.glob("*/metrics.json"))) == 2
