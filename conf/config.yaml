@@ -10,6 +10,7 @@ defaults:
   - scenario: manoeuvre
   - sim: default
   - logger: tensorboard
+  - faults: none
   - ablation: none
   - _self_
 

@@ -2,10 +2,16 @@
 
 The public surface: the plant (:func:`atmosphere`, :func:`aero_coefficients`, :class:`WingedCone`,
 :func:`trim`), its data (:class:`VehicleParams`, :class:`UncertaintySpec`, :class:`ActuatorParams`,
-:class:`AeroCorrections`) and the errors.
+:class:`AeroCorrections`), the approximators (:class:`RBF`, :class:`FullyTunedRBF`, :class:`MLP`,
+:class:`Zero`), the closed loop (:func:`simulate`, :class:`ExperimentConfig`, :class:`SimResult`)
+and the errors.
 """
 
+from .approximators import MLP, RBF, FullyTunedRBF, Zero
+from .config import ExperimentConfig
 from .errors import ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
+from .sim.closed_loop import simulate
+from .sim.result import SimResult
 from .vehicle import (ActuatorParams, AeroCorrections, TrimResult, UncertaintySpec, VehicleParams,
                       WingedCone, aero_coefficients, atmosphere, trim)
 
@@ -13,6 +19,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "VehicleParams",
-    "UncertaintySpec", "ActuatorParams", "AeroCorrections",
+    "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
+    "RBF", "FullyTunedRBF", "MLP", "Zero",
     "HsuavError", "ConfigError", "TrimError", "DivergenceError", "EnvelopeError",
 ]

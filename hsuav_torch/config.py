@@ -14,7 +14,8 @@ from typing import Any
 from .errors import ConfigError
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
-           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ExperimentConfig", "validate"]
+           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "FaultConfig", "LoggerConfig", "ExperimentConfig",
+           "validate"]
 
 
 @dataclass
@@ -126,8 +127,12 @@ class VehicleConfig:
 
 @dataclass
 class UncertaintyConfig:
+    """Relative ranges per parameter group (see :class:`hsuav_torch.UncertaintySpec`), and explicit
+    multipliers for chosen environments (``overrides: {"3": {"Cm_control": 0.1}}``)."""
+
     ranges: dict[str, float] = field(default_factory=dict)
     distribution: str = "uniform"
+    overrides: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 @dataclass
@@ -135,6 +140,28 @@ class ActuatorConfig:
     tau: float = 0.018
     max_deflection_deg: float = 20.0
     max_rate_deg_s: float = 573.0
+
+
+@dataclass
+class FaultConfig:
+    """Faults and disturbances, applied to the environments ``envs`` (empty: every environment).
+
+    Surfaces are named ``left``, ``right`` (elevons) and ``rudder``; sensor channels by state name
+    (``alpha``, ``q``, ...; angles in deg, rates in deg/s, V in m/s, h in m).
+    """
+
+    envs: list[int] = field(default_factory=list)
+    onset_time: float = 5.0  # s, when the actuator faults (effectiveness, bias, stuck) start
+    effectiveness: dict[str, float] = field(default_factory=dict)  # surface -> remaining fraction (LOE)
+    bias_deg: dict[str, float] = field(default_factory=dict)  # surface -> deflection bias
+    stuck_surface: str = ""  # surface frozen from onset_time on
+    stuck_at_deg: float | None = None  # None: where it is at stuck_time
+    sensor_noise: dict[str, float] = field(default_factory=dict)  # channel -> white-noise std
+    sensor_bias: dict[str, float] = field(default_factory=dict)  # channel -> bias
+    moment_amplitude: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N m (roll, pitch, yaw)
+    moment_shape: str = "gust"  # gust: one 1 - cos pulse of moment_length; sine: from moment_start on
+    moment_start: float = 5.0
+    moment_length: float = 2.0  # s, pulse length or sine period
 
 
 @dataclass
@@ -156,6 +183,7 @@ class ExperimentConfig:
     approximator: ApproximatorConfig = field(default_factory=ApproximatorConfig)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
 
@@ -228,10 +256,16 @@ def validate(cfg: ExperimentConfig) -> None:
             raise ConfigError("sim.device", s.device, "an available device (torch.cuda.is_available() is False)")
     if cfg.scenario.name not in SCENARIOS:
         raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}")
-    _positive("scenario.mach", cfg.scenario.mach)
+    if not 4.0 <= cfg.scenario.mach <= 24.0:
+        raise ConfigError("scenario.mach", cfg.scenario.mach, "in [4, 24], the range of the hypersonic fits")
     _positive("scenario.duration", cfg.scenario.duration)
     if not 0 <= cfg.scenario.altitude <= 80_000:
         raise ConfigError("scenario.altitude", cfg.scenario.altitude, "in [0, 80000] m")
+    for k in cfg.uncertainty.overrides:
+        if not str(k).isdigit():
+            raise ConfigError(f"uncertainty.overrides.{k}", cfg.uncertainty.overrides[k], "an environment index key")
+    if cfg.uncertainty.distribution not in ("uniform", "normal"):
+        raise ConfigError("uncertainty.distribution", cfg.uncertainty.distribution, "'uniform' or 'normal'")
     for loop in ("loop1", "loop2", "loop3"):
         a: LoopApproximatorConfig = getattr(cfg.approximator, loop)
         p = f"approximator.{loop}"
@@ -258,3 +292,37 @@ def validate(cfg: ExperimentConfig) -> None:
                 raise ConfigError(f"{p}.{key}", getattr(a, key), "an integer >= 1")
     for key in ("tau", "max_deflection_deg", "max_rate_deg_s"):
         _positive(f"actuator.{key}", getattr(cfg.actuator, key))
+    _validate_faults(cfg)
+
+
+def _validate_faults(cfg: ExperimentConfig) -> None:
+    from .sim.faults import SENSOR_CHANNELS, SURFACES
+
+    f = cfg.faults
+    for i, env in enumerate(f.envs):
+        if not (isinstance(env, int) and 0 <= env < cfg.sim.batch_size):
+            raise ConfigError(f"faults.envs[{i}]", env, f"an environment index in [0, {cfg.sim.batch_size})")
+    for key, table, lo, hi in (("effectiveness", f.effectiveness, 0.0, 1.0), ("bias_deg", f.bias_deg, -20.0, 20.0)):
+        for name, v in table.items():
+            if name not in SURFACES:
+                raise ConfigError(f"faults.{key}.{name}", v, f"a surface in {list(SURFACES)}")
+            if not lo <= v <= hi:
+                raise ConfigError(f"faults.{key}.{name}", v, f"in [{lo}, {hi}]")
+    if f.stuck_surface and f.stuck_surface not in SURFACES:
+        raise ConfigError("faults.stuck_surface", f.stuck_surface, f"'' or a surface in {list(SURFACES)}")
+    if f.stuck_at_deg is not None and abs(f.stuck_at_deg) > cfg.actuator.max_deflection_deg:
+        raise ConfigError("faults.stuck_at_deg", f.stuck_at_deg, f"within +-{cfg.actuator.max_deflection_deg} deg")
+    for key, table in (("sensor_noise", f.sensor_noise), ("sensor_bias", f.sensor_bias)):
+        for name, v in table.items():
+            if name not in SENSOR_CHANNELS:
+                raise ConfigError(f"faults.{key}.{name}", v, f"a state name in {list(SENSOR_CHANNELS)}")
+            if key == "sensor_noise" and v < 0:
+                raise ConfigError(f"faults.{key}.{name}", v, "a standard deviation >= 0")
+    if len(f.moment_amplitude) != 3:
+        raise ConfigError("faults.moment_amplitude", list(f.moment_amplitude), "three moments [l, m, n] in N m")
+    if f.moment_shape not in ("gust", "sine"):
+        raise ConfigError("faults.moment_shape", f.moment_shape, "'gust' or 'sine'")
+    _positive("faults.moment_length", f.moment_length)
+    if f.onset_time < 0 or f.moment_start < 0:
+        raise ConfigError("faults.onset_time" if f.onset_time < 0 else "faults.moment_start",
+                          min(f.onset_time, f.moment_start), "a time >= 0 s")

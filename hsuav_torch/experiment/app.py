@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -98,11 +99,22 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
 def main(cfg: DictConfig) -> None:
     """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/)."""
     out_dir = Path(HydraConfig.get().runtime.output_dir)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        run_experiment(cfg, out_dir)
+        summary = run_experiment(cfg, out_dir)
     except Exception as err:
         # Recorded for the comparison tool; Hydra reports the failure and goes on with the other jobs.
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "error.txt").write_text("".join(traceback.format_exception(err)))
         log.error("%s: %s", type(err).__name__, err)
         raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if summary.get("interrupted"):
+        log.error("interrupted at t = %.3f s: partial results written to %s", summary["t_end_s"], out_dir)
+        sys.exit(130)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM (a cluster's job kill) ends the run like Ctrl-C: what was simulated is written out, marked partial."""
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -32,6 +32,7 @@ def summarize(result: SimResult, n_envs: int) -> dict:
         "n_envs": n_envs,
         "n_diverged": int(diverged.sum()),
         "partial": bool(result.partial),
+        "interrupted": bool(result.info.get("interrupted", False)),
         "wall_time_s": float(result.info["wall_time_s"]),
         "env_steps": int(result.info["env_steps"]),
         "t_end_s": float(result.info["t_end_s"]),

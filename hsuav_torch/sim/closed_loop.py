@@ -15,6 +15,7 @@ from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
+from .faults import Faults
 from .metrics import DIVERGENCE_REASONS, StreamingMetrics
 from .plant import ActuatedPlant
 from .result import SignalRecorder, SimResult
@@ -44,16 +45,38 @@ def build(cfg: ExperimentConfig):
     """Plant, actuated plant, controller, scenario and nominal trim of a validated config."""
     dtype = DTYPES[cfg.sim.dtype]
     vehicle = WingedCone(cfg.vehicle.preset, cfg.sim.batch_size,
-                         UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution), cfg.seed,
+                         UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution,
+                                         {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), cfg.seed,
                          cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
+    _check_commands(scenario, tr, cfg)
     act = ActuatorParams(**vars(cfg.actuator))
-    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator)
+    faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed)
+    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
                                           math.radians(act.max_deflection_deg), scenario.mode, cfg.seed)
     return vehicle, plant, controller, scenario, tr
+
+
+def _check_commands(scenario, tr, cfg: ExperimentConfig) -> None:
+    """Commands of the whole scenario inside the flight envelope the controller can fly (ConfigError if not)."""
+    c = cfg.controller
+    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    limits = {"alpha_c": (math.radians(c.alpha_min_deg), math.radians(c.alpha_max_deg)),
+              "mu_c": (-math.radians(c.mu_max_deg), math.radians(c.mu_max_deg)),
+              "beta_c": (-math.radians(5.0), math.radians(5.0)), "gamma_c": (-math.radians(5.0), math.radians(5.0))}
+    n = max(2, round(duration / 0.05) + 1)
+    for i in range(n):
+        t = duration * i / (n - 1)
+        for name, v in scenario.commands(t, tr).items():
+            lo, hi = limits.get(name, (-math.inf, math.inf))
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError("scenario.params", dict(cfg.scenario.params),
+                                  f"commands inside the flight envelope: {name} = {math.degrees(v):.4g} deg at "
+                                  f"t = {t:.2f} s is outside [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg "
+                                  f"(controller.alpha_min_deg/alpha_max_deg, mu_max_deg; |beta|, |gamma| <= 5 deg)")
 
 
 def _commands(scenario, t: float, tr, B: int, like: Tensor) -> dict[str, Tensor]:
@@ -100,6 +123,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     """
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
+    faults = plant.faults
     B, dtype, dev = cfg.sim.batch_size, DTYPES[cfg.sim.dtype], vehicle.device
     dt, dtc = cfg.sim.dt, cfg.controller.dt
     n_sub = round(dtc / dt)
@@ -123,9 +147,12 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
         try:
             for k in range(n_ctrl + 1):
                 t = k * dtc
+                faults.update(t, s[:, 12:15])
+                s = plant.hold_stuck(s)
                 x, u_meas = plant.split(s)
+                vehicle.disturbance = faults.disturbance(t)
                 cmd = _commands(scenario, t, tr, B, x)
-                u_cmd, tel = ctrl.step(x, u_meas, cmd, dtc)
+                u_cmd, tel = ctrl.step(faults.measure(x), u_meas, cmd, dtc)
                 refs = torch.cat((tel["ref1"], tel["x2d"]), -1) if "ref1" in tel else tel["x2d"]
                 errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
                         "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}

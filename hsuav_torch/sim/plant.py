@@ -7,6 +7,7 @@ from torch import Tensor
 
 from ..vehicle.actuators import ActuatorParams, Actuators
 from ..vehicle.dynamics import WingedCone
+from .faults import Faults
 from .integrators import get_integrator
 
 __all__ = ["ActuatedPlant"]
@@ -20,11 +21,13 @@ class ActuatedPlant:
     vehicle : WingedCone, the "true" plant (carries the per-environment uncertainty)
     actuator : ActuatorParams
     integrator : str, ``"rk4"`` (default) or ``"euler"``; inputs are held over a step (ZOH)
+    faults : Faults or None; the airframe then feels the faulty surfaces, and stuck surfaces stop moving
     """
 
     def __init__(self, vehicle: WingedCone, actuator: ActuatorParams | None = None,
-                 integrator: str = "rk4") -> None:
+                 integrator: str = "rk4", faults: Faults | None = None) -> None:
         self.vehicle = vehicle
+        self.faults = faults
         self.actuators = Actuators(actuator or ActuatorParams(), vehicle.vehicle)
         self._integrate = get_integrator(integrator)
         self.n_state = vehicle.n_state + Actuators.n_state
@@ -40,7 +43,22 @@ class ActuatedPlant:
     def derivatives(self, s: Tensor, uc: Tensor) -> Tensor:
         """ds/dt [B, 17] for actuator commands ``uc`` [B, 4] = [de, da, dr (rad), phi] held."""
         x, u = self.split(s)
-        return torch.cat((self.vehicle.derivatives(x, u), self.actuators.derivatives(s[:, 12:], uc)), dim=-1)
+        dxa = self.actuators.derivatives(s[:, 12:], uc)
+        f = self.faults
+        if f is not None and f.any:
+            surf = f.effective_surfaces(s[:, 12:15])
+            u = torch.cat((0.5 * (surf[:, :1] + surf[:, 1:2]), 0.5 * (surf[:, :1] - surf[:, 1:2]), surf[:, 2:3],
+                           u[:, 3:]), -1)
+            if f.stuck_index is not None:
+                dxa = torch.cat((dxa[:, :3].masked_fill(f.stuck, 0.0), dxa[:, 3:]), -1)
+        return torch.cat((self.vehicle.derivatives(x, u), dxa), dim=-1)
+
+    def hold_stuck(self, s: Tensor) -> Tensor:
+        """The joint state with stuck surfaces at their stuck positions (after ``Faults.update``)."""
+        f = self.faults
+        if f is None or f.stuck_index is None or not bool(f.stuck.any()):
+            return s
+        return torch.cat((s[:, :12], torch.where(f.stuck, f.stuck_position, s[:, 12:15]), s[:, 15:]), -1)
 
     def step(self, s: Tensor, uc: Tensor, dt: float, warn: bool = True) -> Tensor:
         """Advance the joint state by ``dt`` (s) with commands ``uc`` held; counts fit-range exits."""

@@ -129,6 +129,8 @@ class WingedCone:
         self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]
         self.x_cg = v.x_cg * k["x_cg"]
         self.s_ref, self.span, self.chord = v.s_ref, v.span, v.chord
+        # External body moments [B, 3] (N m) added to the aerodynamic ones, e.g. a gust; None: none.
+        self.disturbance: Tensor | None = None
         # Envelope exits of the fits, counted per environment and integration step (see step()).
         self.validity_exits = torch.zeros(batch_size, dtype=torch.int64, device=self.device)
         self._warned = False
@@ -312,9 +314,12 @@ class WingedCone:
         beta_dot = p * sa - r * ca + (side_t + m * g * cg * sm) / mv
         mu_dot = ((p * ca + r * sa) / cb + lift_t * (tg * sm + tb) / mv + side_t * tg * cm / mv
                   - g * cg * cm * tb / V)
-        p_dot = ((self.iyy - self.izz) * q * r + fm["l"]) / self.ixx
-        q_dot = ((self.izz - self.ixx) * p * r + fm["m"]) / self.iyy
-        r_dot = ((self.ixx - self.iyy) * p * q + fm["n"]) / self.izz
+        roll, pitch, yaw = fm["l"], fm["m"], fm["n"]
+        if self.disturbance is not None:
+            roll, pitch, yaw = roll + self.disturbance[:, 0], pitch + self.disturbance[:, 1], yaw + self.disturbance[:, 2]
+        p_dot = ((self.iyy - self.izz) * q * r + roll) / self.ixx
+        q_dot = ((self.izz - self.ixx) * p * r + pitch) / self.iyy
+        r_dot = ((self.ixx - self.iyy) * p * q + yaw) / self.izz
         return torch.stack((h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot,
                             mu_dot, p_dot, q_dot, r_dot), dim=-1)
 

@@ -46,12 +46,24 @@ class UncertaintySpec:
         :data:`UNCERTAIN_NAMES` or alias of :data:`ALIASES`; e.g. ``{"aero": 0.2, "mass": 0.1,
         "inertia": 0.1}`` is +-20 % on every aerodynamic group and +-10 % on mass and inertia.
     distribution : ``"uniform"`` or ``"normal"`` (normal draws are truncated at 3 sigma).
+    overrides : dict of int to dict of str to float
+        Multipliers set explicitly for given environments after the draw, e.g. ``{3: {"Cm_control": 0.1}}``
+        (names or aliases); the other environments keep their draws.
     """
 
     ranges: dict[str, float] = field(default_factory=dict)
     distribution: str = "uniform"
+    overrides: dict[int, dict[str, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.overrides = {int(k): dict(v) for k, v in self.overrides.items()}
+        for env, values in self.overrides.items():
+            for name, v in values.items():
+                if name not in UNCERTAIN_NAMES and name not in ALIASES:
+                    raise ConfigError(f"uncertainty.overrides.{env}.{name}", v,
+                                      f"a name in {list(UNCERTAIN_NAMES)} or an alias in {list(ALIASES)}")
+                if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    raise ConfigError(f"uncertainty.overrides.{env}.{name}", v, "a finite multiplier >= 0")
         if self.distribution not in ("uniform", "normal"):
             raise ConfigError("uncertainty.distribution", self.distribution, "'uniform' or 'normal'")
         for k, v in self.ranges.items():
@@ -101,4 +113,10 @@ def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
         else:
             xi = 2.0 * torch.rand(batch_size, generator=gen, dtype=torch.float64) - 1.0
         out[name] = (1.0 + ranges[name] * xi).to(device=device, dtype=dtype)
+    for env, values in (spec.overrides.items() if spec is not None else ()):
+        if not 0 <= env < batch_size:
+            raise ConfigError(f"uncertainty.overrides.{env}", values, f"an environment index in [0, {batch_size})")
+        for name, v in values.items():
+            for target in ALIASES.get(name, (name,)):
+                out[target][env] = v
     return out

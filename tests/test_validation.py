@@ -1,0 +1,89 @@
+"""Bad input fails at start-up with a message naming the key, the value and the allowed range."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import hsuav_torch as H
+from hsuav_torch.config import ExperimentConfig
+
+
+def _set(cfg: ExperimentConfig, path: str, value) -> None:
+    *parents, leaf = path.split(".")
+    node = cfg
+    for p in parents:
+        node = getattr(node, p)
+    setattr(node, leaf, value)
+
+
+CASES = [
+    ("sim.dt", 0.0, "positive"),
+    ("sim.dt", -1.0, "positive"),
+    ("controller.dt", 0.003, "multiple of sim.dt"),
+    ("controller.tau2", 0.001, ">= sim.dt"),
+    ("controller.tau3", 0.0005, ">= sim.dt"),
+    ("controller.k2", -1.0, "positive"),
+    ("controller.k3", math.nan, "finite"),
+    ("controller.k1", math.inf, "finite"),
+    ("controller.alpha_max_deg", -2.0, "> controller.alpha_min_deg"),
+    ("controller.newton_iterations", 0, "integer >= 1"),
+    ("sim.batch_size", 0, "integer >= 1"),
+    ("sim.device", "tpu", "'cpu' or 'cuda"),
+    ("sim.dtype", "float16", "'float32' or 'float64'"),
+    ("sim.integrator", "rk45", "one of"),
+    ("sim.log_dt", -1.0, ">= 0"),
+    ("sim.duration", math.inf, "finite"),
+    ("scenario.name", "loop", "one of"),
+    ("scenario.mach", 30.0, "[4, 24]"),
+    ("scenario.altitude", 1e6, "[0, 80000]"),
+    ("scenario.params", {"alpha_steps_deg": [[2.0, 3.0]]}, "flight envelope"),
+    ("scenario.params", {"mu_steps_deg": [[1.0, 60.0]]}, "flight envelope"),
+    ("approximator.loop3.kind", "foo", "one of"),
+    ("approximator.loop2.gamma_w", 0.0, "positive"),
+    ("approximator.loop2.modification", "sigma2", "one of"),
+    ("approximator.loop2.inputs", ["alpha", "bogus"], "feature names"),
+    ("approximator.loop2.scales", [0.1], "one per input"),
+    ("approximator.loop3.hidden", 0, "integer >= 1"),
+    ("approximator.loop1.sigma_w", -0.1, ">= 0"),
+    ("actuator.tau", 0.0, "positive"),
+    ("actuator.max_rate_deg_s", -5.0, "positive"),
+    ("uncertainty.ranges", {"aero": 1.5}, "[0, 1)"),
+    ("uncertainty.ranges", {"foo": 0.1}, "a name in"),
+    ("uncertainty.distribution", "cauchy", "'uniform' or 'normal'"),
+    ("uncertainty.overrides", {"99": {"mass": 1.0}}, "environment index"),
+    ("uncertainty.overrides", {"0": {"mass": -1.0}}, "multiplier >= 0"),
+    ("vehicle.preset", "heavy", "one of"),
+    ("logger.histograms", 0, "integer >= 1"),
+]
+
+
+@pytest.mark.parametrize("key, value, expected", CASES, ids=[f"{k}={v}" for k, v, _ in CASES])
+def test_bad_value_is_rejected_with_key_value_and_range(key: str, value, expected: str) -> None:
+    cfg = ExperimentConfig()
+    _set(cfg, key, value)
+    with pytest.raises(H.ConfigError) as err:
+        H.simulate(cfg)
+    msg = str(err.value)
+    assert err.value.key.startswith(key), msg
+    assert expected in msg, msg
+    assert "invalid config value" in msg
+
+
+def test_wrong_type_in_a_dict_config_names_the_key() -> None:
+    with pytest.raises(H.ConfigError, match="controller.k2"):
+        H.simulate({"controller": {"k2": "abc"}})
+    with pytest.raises(H.ConfigError, match="controller.k22"):
+        H.simulate({"controller": {"k22": 1.0}})
+
+
+def test_cuda_requested_without_a_device() -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    cfg = ExperimentConfig()
+    cfg.sim.device = "cuda"
+    with pytest.raises(H.ConfigError, match="sim.device.*available"):
+        H.simulate(cfg)
