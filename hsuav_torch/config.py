@@ -116,6 +116,7 @@ class SimConfig:
     dtype: str = "float64"
     log_dt: float = 0.02  # s between logged samples; 0 disables trajectory logging
     integrator: str = "rk4"
+    compile: bool = False  # fast path: torch.compile the plant step (compiles once per run, ~1 min on CPU)
     progress: bool = False
 
 

@@ -91,6 +91,7 @@ class DynamicSurfaceController(nn.Module):
     model : WingedCone with nominal parameters (multipliers 1) and batch B: what the controller knows.
     cfg : ControllerConfig.  approximators : dict loop1/loop2/loop3 -> LoopApproximatorConfig.
     mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
+    compile : bool, evaluate the nominal model (forces, derivatives, b2) through ``torch.compile``.
     trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
     max_deflection : rad, actuator position limit (for the saturation mask).
     seed : int, seeds the MLP initial hidden weights.
@@ -99,7 +100,8 @@ class DynamicSurfaceController(nn.Module):
     """
 
     def __init__(self, model: WingedCone, cfg: ControllerConfig, approximators: dict[str, LoopApproximatorConfig],
-                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0) -> None:
+                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0,
+                 compile: bool = False) -> None:
         super().__init__()
         self.model, self.cfg = model, cfg
         B, dt, dev = model.batch_size, model.dtype, model.device
@@ -120,6 +122,12 @@ class DynamicSurfaceController(nn.Module):
         self.filter2 = FirstOrderFilter(cfg.tau2)
         self.filter3 = FirstOrderFilter(cfg.tau3)
         self.delta_bar = FirstOrderFilter(cfg.tau_delta)
+        self._model_terms = torch.compile(self.model_terms, dynamic=False) if compile else self.model_terms
+
+    def model_terms(self, x: Tensor, u0: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+        """Nominal forces and moments, state derivative [B, 12] and b2 [B, 3, 3] at (x, u0)."""
+        fm = self.model.forces_moments(x, u0)
+        return fm, self.model.derivatives_from_forces(x, fm), self.model.control_effectiveness(x, u0)
 
     # --- setup --------------------------------------------------------------------------------------
     def reset(self, x: Tensor, u0: Tensor) -> None:
@@ -181,8 +189,7 @@ class DynamicSurfaceController(nn.Module):
         """
         c, model = self.cfg, self.model
         x2, x3 = x[:, 6:9], x[:, 9:12]
-        fm = model.forces_moments(x, u0)
-        dx = model.derivatives_from_forces(x, fm)
+        fm, dx, b2 = self._model_terms(x, u0)
         b1 = b1_matrix(x[:, 6], x[:, 7])
         u_bar, _ = self.delta_bar.output(u0)
         ctx = {**self.ctx, "x": x, "u0": u0, "z1": x.new_zeros(x.shape[0], 2)}
@@ -215,7 +222,6 @@ class DynamicSurfaceController(nn.Module):
         X3 = self.features("loop3", ctx)
         n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3)
         rhs = -c.k3 * z3 - dx[:, 9:12] + x3d_dot - (b1.transpose(-1, -2) @ z2.unsqueeze(-1)).squeeze(-1) - n3 - v3
-        b2 = model.control_effectiveness(x, u0)
         du, info = torch.linalg.solve_ex(b2, rhs.unsqueeze(-1))
         du = torch.where((info == 0).unsqueeze(-1), du.squeeze(-1), torch.zeros_like(rhs))
         surfaces = u0[:, :3] + du

@@ -53,10 +53,11 @@ def build(cfg: ExperimentConfig):
     _check_commands(scenario, tr, cfg)
     act = ActuatorParams(**vars(cfg.actuator))
     faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed)
-    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
+    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults, compile=cfg.sim.compile)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed)
+                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed,
+                                          compile=cfg.sim.compile)
     return vehicle, plant, controller, scenario, tr
 
 
@@ -143,7 +144,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     interrupted = None
     start = time.perf_counter()
     k = 0
-    with torch.inference_mode():
+    with torch.no_grad() if cfg.sim.compile else torch.inference_mode():
         try:
             for k in range(n_ctrl + 1):
                 t = k * dtc

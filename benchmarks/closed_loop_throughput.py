@@ -1,0 +1,195 @@
+"""Closed-loop throughput: env-steps per second against batch size, dtype and device, with baselines.
+
+    python benchmarks/closed_loop_throughput.py [--batches 1 16 256 4096 16384] [--compile] [--out FILE]
+
+One env-step = one 2 ms controller period (plant RK4 + actuators + three-loop controller with MLP
+approximators + adaptation) for one environment. Measured in one run so that ratios hold on a noisy
+machine: (a) the NumPy per-environment loop of ``numpy_baseline.py`` run sequentially, (b) the
+package's eager path and, with ``--compile``, its ``torch.compile`` path (plant step and controller
+step compiled separately). Also: the cost split (plant, controller, adaptation, logging) and the
+peak resident memory per environment without trajectory logging, each batch size in a fresh process.
+Prints a table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+
+def _cfg(batch: int, dtype: str, device: str):
+    from hsuav_torch.config import ExperimentConfig
+
+    cfg = ExperimentConfig()
+    cfg.sim.batch_size, cfg.sim.dtype, cfg.sim.device, cfg.sim.log_dt = batch, dtype, device, 0.0
+    cfg.uncertainty.ranges = {"aero": 0.2, "mass": 0.1, "inertia": 0.1}
+    return cfg
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: bool = False) -> dict:
+    """Env-steps/s of the closed loop and its cost split at one batch size."""
+    from hsuav_torch.sim.closed_loop import _commands, as_experiment_config, build
+    from hsuav_torch.sim.result import SignalRecorder
+    from hsuav_torch.vehicle.dynamics import STATE_NAMES
+
+    cfg = _cfg(batch, dtype, device)
+    cfg.sim.compile = compiled
+    cfg = as_experiment_config(cfg)
+    vehicle, plant, ctrl, scenario, tr = build(cfg)
+    dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
+    x0 = tr.x.to(device, dt_).expand(batch, 12).contiguous()
+    u0 = tr.u.to(device, dt_).expand(batch, 4).contiguous()
+    s = plant.initial_state(x0, u0)
+    ctrl.reset(x0, u0)
+    plant_step = lambda s_, u_: plant.step(s_, u_, 0.002, warn=False)  # noqa: E731
+    ctrl_step = lambda x_, u_, c_: ctrl.step(x_, u_, c_, 0.002)  # noqa: E731
+    cmd = _commands(scenario, 0.0, tr, batch, x0)
+    with torch.no_grad() if compiled else torch.inference_mode():
+        def loop(n: int):
+            nonlocal s
+            for _ in range(n):
+                x, u = plant.split(s)
+                uc, _ = ctrl_step(x, u, cmd)
+                s = plant_step(s, uc)
+        t0 = time.perf_counter()
+        loop(3)  # warm-up (and compilation)
+        _sync(device)
+        warm = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        loop(steps)
+        _sync(device)
+        total = time.perf_counter() - t0
+        x, u = plant.split(s)
+        uc, _ = ctrl_step(x, u, cmd)
+
+        def timed(fn, n=max(3, steps // 2)):
+            fn()
+            _sync(device)
+            t = time.perf_counter()
+            for _ in range(n):
+                fn()
+            _sync(device)
+            return (time.perf_counter() - t) / n
+
+        t_plant = timed(lambda: plant_step(s, uc))
+        t_ctrl = timed(lambda: ctrl_step(x, u, cmd))
+        X = torch.zeros(batch, 3, dtype=dt_, device=device)
+        z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
+        t_adapt = timed(lambda: [ctrl.approx[k].adapt(X, z, 0.002) for k in ("loop2", "loop3")])
+        rec = SignalRecorder(10 ** 6)
+        t_log = timed(lambda: rec.record(0.0, x=(x, STATE_NAMES), u=(u, ("a", "b", "c", "d"))))
+    per_step = total / steps
+    return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
+            "steps": steps, "env_steps_per_s": batch / per_step, "step_ms": per_step * 1e3,
+            "warmup_s": warm, "split_ms": {"plant": t_plant * 1e3, "controller": t_ctrl * 1e3,
+                                           "adaptation (in controller)": t_adapt * 1e3,
+                                           "logging one sample": t_log * 1e3}}
+
+
+def measure_numpy(steps: int) -> dict:
+    """Steps/s of the NumPy per-environment closed loop, and of its plant RK4 alone."""
+    import numpy as np
+    from numpy_baseline import ClosedLoop
+
+    import hsuav_torch as H
+
+    tr = H.trim(H.WingedCone())
+    k = {n: 1.0 for n in H.WingedCone().multipliers}
+    rng = np.random.default_rng(0)
+    cl = ClosedLoop(k, tr.x[0].numpy(), tr.u[0].numpy(), rng.uniform(-0.5, 0.5, (4, 8)), rng.uniform(-0.5, 0.5, (4, 8)))
+    x2c = [tr.alpha.item(), 0.0, 0.0]
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        cl.step(x2c)
+    total = time.perf_counter() - t0
+    s, uc = cl.s, np.append(tr.u[0].numpy()[:3], tr.u[0].numpy()[3])
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        k1 = cl.f(s, uc)
+        k2 = cl.f(s + 0.001 * k1, uc)
+        k3 = cl.f(s + 0.001 * k2, uc)
+        cl.f(s + 0.002 * k3, uc)
+    rk4 = time.perf_counter() - t0
+    return {"closed_loop_steps_per_s": steps / total, "plant_rk4_steps_per_s": steps / rk4}
+
+
+def peak_rss_per_env(batch: int, dtype: str, steps: int = 3) -> dict:
+    """Peak RSS (VmHWM) of a fresh process running the closed loop without logging, minus its idle peak."""
+    code = (f"import sys; sys.path.insert(0, {str(HERE)!r}); import closed_loop_throughput as b, torch;"
+            "torch.set_num_threads(1);"
+            "import re; hwm=lambda: int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1));"
+            f"base=hwm(); b.measure_package({batch}, {dtype!r}, 'cpu', {steps}); print(base, hwm())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=3600)
+    if out.returncode != 0:
+        return {"batch": batch, "error": out.stderr[-500:]}
+    base, peak = (int(v) for v in out.stdout.split()[-2:])
+    return {"batch": batch, "dtype": dtype, "peak_rss_mb": peak / 1024, "idle_rss_mb": base / 1024,
+            "per_env_kb": (peak - base) / batch}
+
+
+def machine() -> dict:
+    info = {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+            "torch": torch.__version__, "threads": torch.get_num_threads(),
+            "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None}
+    try:
+        model = [ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")]
+        info["cpu_model"] = model[0] if model else None
+    except OSError:
+        pass
+    return info
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--batches", type=int, nargs="*", default=[1, 16, 256, 4096, 16384])
+    p.add_argument("--dtypes", nargs="*", default=["float32", "float64"])
+    p.add_argument("--compile", action="store_true", help="also time the torch.compile path")
+    p.add_argument("--numpy-steps", type=int, default=300)
+    p.add_argument("--no-memory", action="store_true")
+    p.add_argument("--out", type=Path, default=HERE / "results" / f"throughput_{platform.node()}.json")
+    a = p.parse_args()
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    rows = []
+    npy = measure_numpy(a.numpy_steps)
+    print(f"numpy per-environment loop: {npy['closed_loop_steps_per_s']:.0f} closed-loop steps/s, "
+          f"plant RK4 alone {npy['plant_rk4_steps_per_s']:.0f} steps/s")
+    for device in devices:
+        for dtype in a.dtypes:
+            for b in a.batches:
+                steps = max(3, min(200, 40_000 // max(b, 1) if device == "cpu" else 200))
+                for compiled in ([False, True] if a.compile else [False]):
+                    r = measure_package(b, dtype, device, steps, compiled)
+                    r["ratio_to_numpy"] = r["env_steps_per_s"] / npy["closed_loop_steps_per_s"]
+                    rows.append(r)
+                    sp = r["split_ms"]
+                    print(f"{device:5s} {dtype:8s} B={b:6d} {r['path']:8s} {r['env_steps_per_s']:12.0f} env-steps/s "
+                          f"({r['ratio_to_numpy']:8.1f}x numpy)  step {r['step_ms']:8.2f} ms = plant {sp['plant']:.2f} + "
+                          f"controller {sp['controller']:.2f} (adaptation {sp['adaptation (in controller)']:.2f}); "
+                          f"logging {sp['logging one sample']:.3f} ms/sample", flush=True)
+    memory = [] if a.no_memory else [peak_rss_per_env(b, "float32") for b in a.batches if b >= 256]
+    for m in memory:
+        print(f"memory B={m['batch']}: peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB, "
+              f"{m.get('per_env_kb', float('nan')):.2f} kB per environment above idle")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps({"machine": machine(), "numpy": npy, "package": rows, "memory": memory}, indent=2))
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
