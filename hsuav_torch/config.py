@@ -14,6 +14,7 @@ from typing import Any
 from .errors import ConfigError
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
+           "EnvelopeConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "FaultConfig", "LoggerConfig", "ExperimentConfig",
            "validate"]
 
@@ -108,6 +109,19 @@ class ScenarioConfig:
 
 
 @dataclass
+class EnvelopeConfig:
+    """Where an environment counts as diverged; it is then frozen and reported (time, reason, state)."""
+
+    alpha_max_deg: float = 30.0
+    beta_max_deg: float = 20.0
+    rate_max_rad_s: float = 3.0
+    mach_min: float = 2.0
+    mach_max: float = 30.0
+    altitude_min: float = 0.0
+    altitude_max: float = 86_000.0
+
+
+@dataclass
 class SimConfig:
     dt: float = 0.002  # plant step (s)
     duration: float | None = None  # s; None: the scenario's duration
@@ -118,6 +132,7 @@ class SimConfig:
     integrator: str = "rk4"
     compile: bool = False  # fast path: torch.compile the plant step (compiles once per run, ~1 min on CPU)
     progress: bool = False
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
 
 @dataclass
@@ -244,6 +259,14 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("sim.dtype", s.dtype, "'float32' or 'float64'")
     if s.integrator not in INTEGRATORS:
         raise ConfigError("sim.integrator", s.integrator, f"one of {sorted(INTEGRATORS)}")
+    e = s.envelope
+    for key in ("alpha_max_deg", "beta_max_deg", "rate_max_rad_s", "mach_min"):
+        _positive(f"sim.envelope.{key}", getattr(e, key))
+    if not e.mach_min < e.mach_max:
+        raise ConfigError("sim.envelope.mach_max", e.mach_max, f"> sim.envelope.mach_min = {e.mach_min}")
+    if not 0.0 <= e.altitude_min < e.altitude_max <= 86_000.0:
+        raise ConfigError("sim.envelope.altitude_max", e.altitude_max,
+                          f"in (sim.envelope.altitude_min = {e.altitude_min}, 86000] m (the US-1976 range)")
     if s.log_dt < 0:
         raise ConfigError("sim.log_dt", s.log_dt, "a number >= 0 (0: no trajectory logging)")
     if s.duration is not None:

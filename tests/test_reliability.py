@@ -87,3 +87,12 @@ def test_interrupted_run_writes_partial_outputs(tmp_path: Path, sig: int) -> Non
     assert m["partial"] is True and 0 < m["t_end_s"] < 600
     assert (tmp_path / "figures" / "fig3_alpha.png").exists()
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_envelope_is_configurable() -> None:
+    cfg = _cfg(duration=3.0)
+    cfg.sim.envelope.alpha_max_deg = 1.3  # the manoeuvre's +0.25 deg step at 2 s crosses it
+    r = simulate_quiet(cfg)
+    assert r.metrics["diverged"].all()
+    assert {d["reason"] for d in r.info["divergences"]} == {"alpha outside envelope"}
+    assert all(2.0 < d["time_s"] < 3.0 for d in r.info["divergences"])

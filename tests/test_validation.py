@@ -56,6 +56,8 @@ CASES = [
     ("uncertainty.overrides", {"0": {"mass": -1.0}}, "multiplier >= 0"),
     ("vehicle.preset", "heavy", "one of"),
     ("logger.histograms", 0, "integer >= 1"),
+    ("sim.envelope.alpha_max_deg", -5.0, "positive"),
+    ("sim.envelope.mach_max", 1.0, "> sim.envelope.mach_min"),
 ]
 
 

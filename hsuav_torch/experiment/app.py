@@ -20,6 +20,7 @@ import hydra
 import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from ..config import ExperimentConfig
@@ -58,7 +59,9 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     (out_dir / "config_resolved.json").write_text(json.dumps(resolved, indent=2))
     progress = None
-    if cfg.sim.progress and sys.stderr.isatty():
+    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    if cfg.sim.progress and sys.stderr.isatty() and not multirun and duration >= 5.0:
         from tqdm import tqdm
 
         bar = tqdm(total=100, desc="simulating", unit="%")
@@ -68,6 +71,9 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
             bar.refresh()
 
     result = simulate(cfg, progress=progress)
+    if progress is not None:
+        progress(result.info["t_end_s"] / duration)
+        bar.close()
     summary = summarize(result, cfg.sim.batch_size)
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),

@@ -10,7 +10,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
-from ..config import ExperimentConfig, validate
+from ..config import EnvelopeConfig, ExperimentConfig, validate
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
@@ -24,8 +24,7 @@ from .scenarios import get_scenario
 __all__ = ["simulate", "as_experiment_config", "build"]
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
-# Envelope beyond which an environment counts as diverged (and is frozen).
-ENVELOPE = {"alpha_deg": 30.0, "beta_deg": 20.0, "rate_rad_s": 3.0, "mach": (2.0, 30.0), "altitude_m": (0.0, 86_000.0)}
+
 
 
 def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> ExperimentConfig:
@@ -91,17 +90,17 @@ def _commands(scenario, t: float, tr, B: int, like: Tensor) -> dict[str, Tensor]
     return out
 
 
-def _divergence(x: Tensor) -> tuple[Tensor, Tensor]:
-    """(diverged [B] bool, reason index [B]) from the envelope checks."""
+def _divergence(x: Tensor, env: EnvelopeConfig) -> tuple[Tensor, Tensor]:
+    """(diverged [B] bool, index into DIVERGENCE_REASONS [B]) from the envelope checks."""
     from ..vehicle.atmosphere import atmosphere
 
     mach = x[:, 3] / atmosphere(x[:, 0].clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
     checks = (~torch.isfinite(x).all(-1),
-              x[:, 6].abs() > math.radians(ENVELOPE["alpha_deg"]),
-              x[:, 7].abs() > math.radians(ENVELOPE["beta_deg"]),
-              x[:, 9:12].abs().amax(-1) > ENVELOPE["rate_rad_s"],
-              (mach < ENVELOPE["mach"][0]) | (mach > ENVELOPE["mach"][1]),
-              (x[:, 0] < ENVELOPE["altitude_m"][0]) | (x[:, 0] > ENVELOPE["altitude_m"][1]))
+              x[:, 6].abs() > math.radians(env.alpha_max_deg),
+              x[:, 7].abs() > math.radians(env.beta_max_deg),
+              x[:, 9:12].abs().amax(-1) > env.rate_max_rad_s,
+              (mach < env.mach_min) | (mach > env.mach_max),
+              (x[:, 0] < env.altitude_min) | (x[:, 0] > env.altitude_max))
     stacked = torch.stack(checks, -1)
     return stacked.any(-1), torch.where(stacked.any(-1), stacked.long().argmax(-1), torch.full_like(x[:, 0], -1).long())
 
@@ -169,7 +168,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
                 s_old = s
                 for _ in range(n_sub):
                     s = plant.step(s, u_cmd, dt, warn=True)
-                div, reason = _divergence(s[:, :12])
+                div, reason = _divergence(s[:, :12], cfg.sim.envelope)
                 new = div & ~metrics.diverged
                 if bool(new.any()):
                     for i in torch.nonzero(new).flatten().tolist():
