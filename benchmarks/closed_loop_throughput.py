@@ -92,7 +92,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
         X = torch.zeros(batch, 3, dtype=dt_, device=device)
         z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
         t_adapt = timed(lambda: [ctrl.approx[k].adapt(X, z, 0.002) for k in ("loop2", "loop3")])
-        rec = SignalRecorder(10 ** 6)
+        rec = SignalRecorder(4 * steps + 16)
         t_log = timed(lambda: rec.record(0.0, x=(x, STATE_NAMES), u=(u, ("a", "b", "c", "d"))))
     per_step = total / steps
     return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
