@@ -51,7 +51,10 @@ def test_tensorboard_events_hold_w3_and_signals(run_dir: Path) -> None:
     assert "weights/W3" in tags["histograms"]
     hist = acc.Histograms("weights/W3")
     assert len(hist) >= 10 and hist[-1].histogram_value.num == 8 * 3  # 8 hidden units x 3 outputs
-    for tag in ("x/alpha", "x2d/alpha", "z3/q", "u/delta_e", "lyapunov/V", "weights/W3/w0_0",
+    for tag, n in (("weights/V3", 4 * 8), ("weights/W2", 8 * 3), ("weights/V2", 4 * 8)):  # [X; 1] x hidden
+        assert tag in tags["histograms"] and acc.Histograms(tag)[-1].histogram_value.num == n, tag
+    assert "weights/W1" not in tags["histograms"]  # no step 1 in attitude mode
+    for tag in ("x/alpha", "x2d/alpha", "z3/q", "u/delta_e", "lyapunov/V", "weights/W3/w0_0", "weights/V2/v3_7",
                 "weights/loop3/W_norm", "metrics/alpha_rms_deg/mean"):
         assert tag in tags["scalars"], tag
     alpha = acc.Scalars("x/alpha")

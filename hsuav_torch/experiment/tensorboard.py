@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -15,6 +16,7 @@ __all__ = ["TensorBoardLogger"]
 
 _RAD = {"x": {"gamma", "chi", "alpha", "beta", "mu", "p", "q", "r"}, "u": {"delta_e", "delta_a", "delta_r"},
         "u_cmd": {"delta_e", "delta_a", "delta_r"}}
+_WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
 _ANGLE_SIGNALS = {"x2d", "x3d", "x2c", "x1c", "ref1", "z1", "z2", "z3", "N1", "N2", "N3", "r2", "v3"}
 
 
@@ -23,7 +25,7 @@ class TensorBoardLogger:
 
     Tags: ``<signal>/<component>`` for environment 0 (angles in deg, rates in deg/s; global step =
     time in ms), ``weights/W3/w<i>_<j>`` per-element traces and ``weights/W3`` histograms of
-    environment 0's step-3 weights, ``weights/<loop>/<tensor>_norm`` (mean over the batch is in the
+    environment 0's step-3 output weights (likewise ``weights/V3``, ``weights/W2``, ...), ``weights/<loop>/<tensor>_norm`` (mean over the batch is in the
     metrics), ``metrics/<name>/<stat>`` batch statistics, ``figures/<name>`` images, and hparams.
     """
 
@@ -35,7 +37,7 @@ class TensorBoardLogger:
         """Every component of every logged signal of environment ``env``, one point per logged sample."""
         steps = (result.time * 1000.0).round().long().tolist()
         for name, sig in result.signals.items():
-            if name == "W3_env0":
+            if _WEIGHTS.match(name):
                 continue
             e = 0 if sig.shape[1] == 1 else env
             for j, comp in enumerate(result.components[name]):
@@ -47,17 +49,22 @@ class TensorBoardLogger:
                     self.writer.add_scalar(tag, v, step)
 
     def log_weights(self, result: SimResult, histograms: int = 50) -> None:
-        """Per-element traces and histograms (``histograms`` evenly spaced samples) of W3 of environment 0."""
-        if "W3_env0" not in result.signals:
-            return
-        w = result.signals["W3_env0"][:, 0].double()
+        """Per-element traces and histograms (``histograms`` evenly spaced samples) of every adapted tensor
+        of environment 0: ``weights/W3`` (the paper's Fig. 7), ``weights/V3``, ``weights/W2``, ... (centres
+        and widths of the fully tuned RBF as their change from the initial grid)."""
         steps = (result.time * 1000.0).round().long().tolist()
-        for j, comp in enumerate(result.components["W3_env0"]):
-            for step, v in zip(steps, w[:, j].tolist()):
-                self.writer.add_scalar(f"weights/W3/{comp}", v, step)
-        n = w.shape[0]
-        for i in sorted({round(k * (n - 1) / max(histograms - 1, 1)) for k in range(min(histograms, n))}):
-            self.writer.add_histogram("weights/W3", w[i], steps[i])
+        for name, sig in result.signals.items():
+            m = _WEIGHTS.match(name)
+            if not m:
+                continue
+            tag = f"weights/{m.group(1)}"
+            w = sig[:, 0].double()
+            for j, comp in enumerate(result.components[name]):
+                for step, v in zip(steps, w[:, j].tolist()):
+                    self.writer.add_scalar(f"{tag}/{comp}", v, step)
+            n = w.shape[0]
+            for i in sorted({round(k * (n - 1) / max(histograms - 1, 1)) for k in range(min(histograms, n))}):
+                self.writer.add_histogram(tag, w[i], steps[i])
 
     def log_metric_stats(self, summary: dict) -> None:
         """Batch statistics of metrics.json's channels and control blocks as ``metrics/...`` scalars."""

@@ -214,7 +214,13 @@ def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, 
         norms = a.weight_norms()
         if norms:
             sig[f"weight_norm_{loop}"] = (torch.stack(list(norms.values()), -1), tuple(norms))
-    w3 = getattr(ctrl.approx["loop3"], "W", None)
-    if w3 is not None:
-        sig["W3_env0"] = (w3[:1].flatten(1), tuple(f"w{i}_{j}" for i in range(w3.shape[1]) for j in range(w3.shape[2])))
+    # Every adapted tensor of environment 0, per loop: W3_env0 is the paper's Fig. 7.
+    for i, (loop, a) in enumerate(ctrl.approx.items(), start=1):
+        if loop == "loop1" and "z1" not in tel:
+            continue  # step 1 exists in flight-path mode only
+        for name in a._gains():
+            w = a._deviation(name) if name in ("C", "Wd") else getattr(a, name)
+            w0 = w[:1].reshape(1, w.shape[1], -1)
+            comps = tuple(f"{name.lower()}{r}_{c}" for r in range(w0.shape[1]) for c in range(w0.shape[2]))
+            sig[f"{name}{i}_env0"] = (w0.flatten(1), comps)
     rec.record(t, **sig)
