@@ -77,9 +77,12 @@ def test_turning_trim_is_coordinated_and_steady() -> None:
     assert x[0, 5].item() == pytest.approx(0.2 * t.turn_rate.item(), rel=1e-6)
 
 
-def test_takeoff_preset_trims_at_higher_alpha() -> None:
+def test_takeoff_preset_matches_reported_trim() -> None:
+    # winged_cone_data.md s. 8, flat Earth, 136,078 kg, x_cg 2.85 m: alpha = 2.57 deg, delta = -12.5 deg.
     t = H.trim(H.WingedCone("takeoff"))
-    assert 2.0 < math.degrees(t.alpha.item()) < 3.0 and t.max_residual() < 1e-8
+    assert math.degrees(t.alpha.item()) == pytest.approx(2.57, abs=0.01)
+    assert math.degrees(t.delta_e.item()) == pytest.approx(-12.5, abs=0.05)
+    assert t.max_residual() < 1e-8
 
 
 def test_batched_trim_with_uncertainty() -> None:
