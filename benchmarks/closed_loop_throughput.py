@@ -6,7 +6,7 @@ One env-step = one 2 ms controller period (plant RK4 + actuators + three-loop co
 approximators + adaptation) for one environment. Measured in one run so that ratios hold on a noisy
 machine: (a) the NumPy per-environment loop of ``numpy_baseline.py`` run sequentially, (b) the
 package's eager path and, with ``--compile``, its ``torch.compile`` path (plant step and controller
-step compiled separately). Also: the cost split (plant, controller, adaptation, logging) and the
+step compiled, the controller's filter and weight updates included). Also: the cost split (plant, controller, adaptation, logging) and the
 peak resident memory per environment without trajectory logging, each batch size in a fresh process.
 Prints a table and writes JSON.
 """
@@ -160,6 +160,8 @@ def main() -> None:
     p.add_argument("--batches", type=int, nargs="*", default=[1, 16, 256, 4096, 16384])
     p.add_argument("--dtypes", nargs="*", default=["float32", "float64"])
     p.add_argument("--compile", action="store_true", help="also time the torch.compile path")
+    p.add_argument("--compile-only", nargs="*", default=[], metavar="DTYPE:B",
+                   help="with --compile, compile only these (e.g. float64:1 float64:4096); default: all")
     p.add_argument("--numpy-steps", type=int, default=300)
     p.add_argument("--no-memory", action="store_true")
     p.add_argument("--out", type=Path, default=HERE / "results" / f"throughput_{platform.node()}.json")
@@ -173,7 +175,8 @@ def main() -> None:
         for dtype in a.dtypes:
             for b in a.batches:
                 steps = max(3, min(200, 40_000 // max(b, 1) if device == "cpu" else 200))
-                for compiled in ([False, True] if a.compile else [False]):
+                wanted = not a.compile_only or f"{dtype}:{b}" in a.compile_only
+                for compiled in ([False, True] if a.compile and wanted else [False]):
                     r = measure_package(b, dtype, device, steps, compiled)
                     r["ratio_to_numpy"] = r["env_steps_per_s"] / npy["closed_loop_steps_per_s"]
                     rows.append(r)

@@ -91,7 +91,7 @@ class DynamicSurfaceController(nn.Module):
     model : WingedCone with nominal parameters (multipliers 1) and batch B: what the controller knows.
     cfg : ControllerConfig.  approximators : dict loop1/loop2/loop3 -> LoopApproximatorConfig.
     mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
-    compile : bool, evaluate the nominal model (forces, derivatives, b2) through ``torch.compile``.
+    compile : bool, run each step through ``torch.compile`` (call it under ``torch.no_grad()``).
     trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
     max_deflection : rad, actuator position limit (for the saturation mask).
     seed : int, seeds the MLP initial hidden weights.
@@ -122,7 +122,9 @@ class DynamicSurfaceController(nn.Module):
         self.filter2 = FirstOrderFilter(cfg.tau2)
         self.filter3 = FirstOrderFilter(cfg.tau3)
         self.delta_bar = FirstOrderFilter(cfg.tau_delta)
-        self._model_terms = torch.compile(self.model_terms, dynamic=False) if compile else self.model_terms
+        # The fast path compiles the whole step (its filter and weight updates included); the first call
+        # after reset(), when the filters start, compiles a second graph.
+        self._step = torch.compile(self._control, dynamic=False) if compile else self._control
 
     def model_terms(self, x: Tensor, u0: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor]:
         """Nominal forces and moments, state derivative [B, 12] and b2 [B, 3, 3] at (x, u0)."""
@@ -187,9 +189,13 @@ class DynamicSurfaceController(nn.Module):
         u_cmd : Tensor [B, 4], actuator commands [de, da, dr (rad), phi].
         telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3, approximator outputs, ...).
         """
+        return self._step(x, u0, cmd, dt)
+
+    def _control(self, x: Tensor, u0: Tensor, cmd: dict[str, Tensor], dt: float) -> tuple[Tensor, dict[str, Tensor]]:
+        """The control law of :meth:`step` (what the fast path compiles)."""
         c, model = self.cfg, self.model
         x2, x3 = x[:, 6:9], x[:, 9:12]
-        fm, dx, b2 = self._model_terms(x, u0)
+        fm, dx, b2 = self.model_terms(x, u0)
         b1 = b1_matrix(x[:, 6], x[:, 7])
         u_bar, _ = self.delta_bar.output(u0)
         ctx = {**self.ctx, "x": x, "u0": u0, "z1": x.new_zeros(x.shape[0], 2)}
