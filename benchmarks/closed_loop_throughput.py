@@ -26,6 +26,10 @@ import torch
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+# One process compiles the step for every batch size and dtype: keep dynamo from falling back to eager
+# after its default 8 recompilations of the same code.
+torch._dynamo.config.cache_size_limit = 128
+torch._dynamo.config.accumulated_cache_size_limit = 1024
 
 
 def _cfg(batch: int, dtype: str, device: str):
