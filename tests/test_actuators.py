@@ -36,7 +36,7 @@ def test_rate_and_position_saturation() -> None:
     for _ in range(900):
         xa = rk4_step(act.derivatives, xa, uc, 0.001)
     assert math.degrees(xa[0, 0].item()) == pytest.approx(20.0, abs=1e-6)  # position limit
-    assert bool(act.saturated(xa, uc)[0, 0]) and bool(act.saturated(xa, uc)[0, 2])
+    assert bool(act.saturated(uc)[0, 0]) and bool(act.saturated(uc)[0, 2])
 
 
 def test_each_elevon_saturates_on_its_own() -> None:

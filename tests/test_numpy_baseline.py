@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from hsuav_torch.config import ExperimentConfig
 from hsuav_torch.sim.closed_loop import build, simulate

@@ -20,7 +20,7 @@ from torch import Tensor, nn
 from ..approximators import Approximator, get_approximator
 from ..config import ControllerConfig, LoopApproximatorConfig
 from ..vehicle.dynamics import WingedCone
-from ..vehicle.propulsion import thrust_coefficient
+from ..vehicle.actuators import surfaces_beyond
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
@@ -259,9 +259,7 @@ class DynamicSurfaceController(nn.Module):
 
     def _saturated(self, surfaces: Tensor) -> Tensor:
         """Bool [B]: any physical surface command beyond the position limit."""
-        d_left, d_right = surfaces[:, 0] + surfaces[:, 1], surfaces[:, 0] - surfaces[:, 1]
-        lim = self.max_deflection
-        return (d_left.abs() > lim) | (d_right.abs() > lim) | (surfaces[:, 2].abs() > lim)
+        return surfaces_beyond(surfaces, self.max_deflection).any(-1)
 
     def lyapunov(self, tel: dict[str, Tensor]) -> Tensor:
         """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W)."""

@@ -52,7 +52,6 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
 
     Returns the metrics.json content.
     """
-    raw = cfg
     cfg = as_experiment_config(cfg)
     torch.manual_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,7 +77,6 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
                    overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
-    _ = raw
     title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
              f"seed={cfg.seed}, env 0")
     figs = {}

@@ -129,8 +129,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     n_sub = round(dtc / dt)
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
     n_ctrl = round(duration / dtc)
-    every = round(cfg.sim.log_dt / dtc) if cfg.sim.log_dt > 0 else 0
-    every = max(every, 1) if cfg.sim.log_dt > 0 else 0
+    every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
     u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
     s = plant.initial_state(x0, u_trim)
@@ -153,7 +152,6 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
                 vehicle.disturbance = faults.disturbance(t)
                 cmd = _commands(scenario, t, tr, B, x)
                 u_cmd, tel = ctrl.step(faults.measure(x), u_meas, cmd, dtc)
-                refs = torch.cat((tel["ref1"], tel["x2d"]), -1) if "ref1" in tel else tel["x2d"]
                 errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
                         "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
                 if "z1" in tel:
@@ -162,7 +160,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
                                tel["saturated"])
                 u_prev = u_meas
                 if rec is not None and k % every == 0:
-                    _record(rec, t, x, u_meas, u_cmd, cmd, tel, ctrl, refs)
+                    _record(rec, t, x, u_meas, u_cmd, cmd, tel, ctrl)
                 if k == n_ctrl:
                     break
                 s_old = s
@@ -196,7 +194,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
 
 
 def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],
-            tel: dict[str, Tensor], ctrl: DynamicSurfaceController, refs: Tensor) -> None:
+            tel: dict[str, Tensor], ctrl: DynamicSurfaceController) -> None:
     x2 = ("alpha", "beta", "mu")
     sig = {"x": (x, STATE_NAMES), "u": (u, INPUT_NAMES), "u_cmd": (u_cmd, INPUT_NAMES),
            "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),

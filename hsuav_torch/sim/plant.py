@@ -6,7 +6,7 @@ import torch
 from torch import Tensor
 
 from ..vehicle.actuators import ActuatorParams, Actuators
-from ..vehicle.dynamics import WingedCone
+from ..vehicle.dynamics import WingedCone, unmix_elevons
 from .faults import Faults
 from .integrators import get_integrator
 
@@ -52,8 +52,7 @@ class ActuatedPlant:
         f = self.faults
         if f is not None and f.any:
             surf = f.effective_surfaces(s[:, 12:15])
-            u = torch.cat((0.5 * (surf[:, :1] + surf[:, 1:2]), 0.5 * (surf[:, :1] - surf[:, 1:2]), surf[:, 2:3],
-                           u[:, 3:]), -1)
+            u = torch.stack((*unmix_elevons(surf[:, 0], surf[:, 1]), surf[:, 2], u[:, 3]), -1)
             if f.stuck_index is not None:
                 dxa = torch.cat((dxa[:, :3].masked_fill(f.stuck, 0.0), dxa[:, 3:]), -1)
         return torch.cat((self.vehicle.derivatives(x, u), dxa), dim=-1)

@@ -13,10 +13,17 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
-from .dynamics import mix_elevons
+from .dynamics import mix_elevons, unmix_elevons
 from .presets import VehicleParams
 
-__all__ = ["ActuatorParams", "Actuators"]
+__all__ = ["ActuatorParams", "Actuators", "surfaces_beyond"]
+
+
+def surfaces_beyond(uc: Tensor, limit: float, tol: float = 0.0) -> Tensor:
+    """Bool [B, 3]: physical surfaces (left, right elevon, rudder) that commands [de, da, dr, ...] [B, >= 3]
+    put beyond ``limit`` + ``tol`` (rad)."""
+    d_left, d_right = mix_elevons(uc[:, 0], uc[:, 1])
+    return torch.stack((d_left, d_right, uc[:, 2]), dim=-1).abs() > limit + tol
 
 
 @dataclass(frozen=True)
@@ -76,8 +83,7 @@ class Actuators:
 
     def output(self, xa: Tensor) -> Tensor:
         """Plant input [B, 4] from the actuator state [B, 5]."""
-        de = 0.5 * (xa[:, 0] + xa[:, 1])
-        da = 0.5 * (xa[:, 0] - xa[:, 1])
+        de, da = unmix_elevons(xa[:, 0], xa[:, 1])
         phi = xa[:, 3].clamp(self.vehicle.throttle_min, self.vehicle.throttle_max)
         return torch.stack((de, da, xa[:, 2], phi), dim=-1)
 
@@ -92,8 +98,6 @@ class Actuators:
         phi_ddot = w * w * (phi_cmd - xa[:, 3]) - 2.0 * v.engine_zeta * w * xa[:, 4]
         return torch.cat((rates, xa[:, 4:5], phi_ddot.unsqueeze(-1)), dim=-1)
 
-    def saturated(self, xa: Tensor, uc: Tensor, tol: float = 1e-9) -> Tensor:
-        """Bool [B, 3]: surface commands beyond the position limit (left, right elevon, rudder)."""
-        d_left, d_right = mix_elevons(uc[:, 0], uc[:, 1])
-        cmd = torch.stack((d_left, d_right, uc[:, 2]), dim=-1)
-        return cmd.abs() > self.max_deflection + tol
+    def saturated(self, uc: Tensor, tol: float = 1e-9) -> Tensor:
+        """Bool [B, 3]: surface commands ``uc`` [B, >= 3] beyond the position limit (left, right elevon, rudder)."""
+        return surfaces_beyond(uc, self.max_deflection, tol)

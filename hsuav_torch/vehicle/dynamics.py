@@ -16,7 +16,7 @@ from .presets import VehicleParams, get_preset
 from .propulsion import thrust_coefficient
 from .uncertainty import UncertaintySpec, sample_multipliers
 
-__all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons"]
+__all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
 
 STATE_NAMES = ("h", "x_north", "x_east", "V", "gamma", "chi", "alpha", "beta", "mu", "p", "q", "r")
 INPUT_NAMES = ("delta_e", "delta_a", "delta_r", "throttle")
@@ -52,6 +52,11 @@ class AeroCorrections:
 def mix_elevons(delta_e: Tensor, delta_a: Tensor) -> tuple[Tensor, Tensor]:
     """Left and right elevon deflections (rad) from symmetric and differential ones: dL = de + da, dR = de - da."""
     return delta_e + delta_a, delta_e - delta_a
+
+
+def unmix_elevons(d_left: Tensor, d_right: Tensor) -> tuple[Tensor, Tensor]:
+    """Symmetric and differential elevon (rad) from left and right ones: the inverse of :func:`mix_elevons`."""
+    return 0.5 * (d_left + d_right), 0.5 * (d_left - d_right)
 
 
 class WingedCone:
