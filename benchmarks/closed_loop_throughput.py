@@ -47,8 +47,15 @@ def _sync(device: str) -> None:
 
 
 def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: bool = False) -> dict:
-    """Env-steps/s of the closed loop and its cost split at one batch size."""
-    from hsuav_torch.sim.closed_loop import _commands, as_experiment_config, build
+    """Env-steps/s of the closed loop as :func:`hsuav_torch.simulate` runs it, and its cost split, at one batch size.
+
+    One step is one :class:`~hsuav_torch.sim.closed_loop.ControllerPeriod` (controller, adaptation, metrics,
+    plant RK4, envelope check) plus the host check for new divergences that ``simulate`` makes every period.
+    The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
+    """
+    from hsuav_torch.fast_path import compile_step, steady_loop
+    from hsuav_torch.sim.closed_loop import ControllerPeriod, as_experiment_config, build, command_table
+    from hsuav_torch.sim.metrics import StreamingMetrics
     from hsuav_torch.sim.result import SignalRecorder
     from hsuav_torch.vehicle.dynamics import STATE_NAMES
 
@@ -61,26 +68,29 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     u0 = tr.u.to(device, dt_).expand(batch, 4).contiguous()
     s = plant.initial_state(x0, u0)
     ctrl.reset(x0, u0)
-    plant_step = lambda s_, u_: plant.step(s_, u_, 0.002, warn=False)  # noqa: E731
-    ctrl_step = lambda x_, u_, c_: ctrl.step(x_, u_, c_, 0.002)  # noqa: E731
-    cmd = _commands(scenario, 0.0, tr, batch, x0)
+    names, table = command_table(scenario, tr, [0.0], x0)
+    metrics = StreamingMetrics(("alpha", "beta", "mu", "V"), batch, x0.device)
+    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u0)
+    run = compile_step(period, batch) if compiled else period
+    row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
-        def loop(n: int):
-            nonlocal s
+        out = period(s, u0, row)  # the first period runs eagerly (it starts the filters), as in simulate
+
+        def loop(n: int) -> None:
+            nonlocal out
             for _ in range(n):
-                x, u = plant.split(s)
-                uc, _ = ctrl_step(x, u, cmd)
-                s = plant_step(s, uc)
+                out = run(out["s"], out["u_meas"], row)
+                bool(out["new"].any())  # simulate's per-period host check
+
         t0 = time.perf_counter()
         loop(3)  # warm-up (and compilation)
         _sync(device)
         warm = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        loop(steps)
-        _sync(device)
-        total = time.perf_counter() - t0
-        x, u = plant.split(s)
-        uc, _ = ctrl_step(x, u, cmd)
+        with steady_loop(compiled):  # as simulate does after its first compiled period
+            t0 = time.perf_counter()
+            loop(steps)
+            _sync(device)
+            total = time.perf_counter() - t0
 
         def timed(fn, n=max(3, steps // 2)):
             fn()
@@ -91,19 +101,21 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
             _sync(device)
             return (time.perf_counter() - t) / n
 
-        t_plant = timed(lambda: plant_step(s, uc))
-        t_ctrl = timed(lambda: ctrl_step(x, u, cmd))
-        X = torch.zeros(batch, 3, dtype=dt_, device=device)
-        z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
-        t_adapt = timed(lambda: [ctrl.approx[k].adapt(X, z, 0.002) for k in ("loop2", "loop3")])
-        rec = SignalRecorder(4 * steps + 16)
-        t_log = timed(lambda: rec.record(0.0, x=(x, STATE_NAMES), u=(u, ("a", "b", "c", "d"))))
+        split = {}
+        if not compiled:
+            s, x, u, cmd = out["s"], out["x"], out["u_meas"], out["cmd"]
+            split["plant"] = timed(lambda: plant.step(s, out["u_cmd"], cfg.sim.dt, warn=False))
+            split["controller"] = timed(lambda: ctrl.step(x, u, cmd, cfg.controller.dt))
+            X = torch.zeros(batch, 3, dtype=dt_, device=device)
+            z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
+            split["adaptation (in controller)"] = timed(
+                lambda: [ctrl.approx[k].adapt(X, z, cfg.controller.dt) for k in ("loop2", "loop3")])
+            rec = SignalRecorder(4 * steps + 16)
+            split["logging one sample"] = timed(lambda: rec.record(0.0, x=(x, STATE_NAMES), u=(u, ("a", "b", "c", "d"))))
     per_step = total / steps
     return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
             "steps": steps, "env_steps_per_s": batch / per_step, "step_ms": per_step * 1e3,
-            "warmup_s": warm, "split_ms": {"plant": t_plant * 1e3, "controller": t_ctrl * 1e3,
-                                           "adaptation (in controller)": t_adapt * 1e3,
-                                           "logging one sample": t_log * 1e3}}
+            "warmup_s": warm, "split_ms": {k: v * 1e3 for k, v in split.items()}}
 
 
 def measure_numpy(steps: int) -> dict:
@@ -184,11 +196,10 @@ def main() -> None:
                     r = measure_package(b, dtype, device, steps, compiled)
                     r["ratio_to_numpy"] = r["env_steps_per_s"] / npy["closed_loop_steps_per_s"]
                     rows.append(r)
-                    sp = r["split_ms"]
+                    detail = "; ".join(f"{k} {v:.3f} ms" for k, v in r["split_ms"].items()) or \
+                        f"warm-up with compilation {r['warmup_s']:.0f} s"
                     print(f"{device:5s} {dtype:8s} B={b:6d} {r['path']:8s} {r['env_steps_per_s']:12.0f} env-steps/s "
-                          f"({r['ratio_to_numpy']:8.1f}x numpy)  step {r['step_ms']:8.2f} ms = plant {sp['plant']:.2f} + "
-                          f"controller {sp['controller']:.2f} (adaptation {sp['adaptation (in controller)']:.2f}); "
-                          f"logging {sp['logging one sample']:.3f} ms/sample", flush=True)
+                          f"({r['ratio_to_numpy']:8.1f}x numpy)  step {r['step_ms']:8.3f} ms  ({detail})", flush=True)
     memory = [] if a.no_memory else [peak_rss_per_env(b, "float32") for b in a.batches if b >= 256]
     for m in memory:
         print(f"memory B={m['batch']}: peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB, "

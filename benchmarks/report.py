@@ -17,10 +17,10 @@ def tables(data: dict) -> str:
            "| device | dtype | B | path | env-steps/s | × NumPy | step [ms] | plant [ms] | controller [ms] | adaptation [ms] |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["package"]:
-        s = r["split_ms"]
+        s = r["split_ms"]  # eager rows only: the compiled period is one graph
+        split = " | ".join(f"{s[k]:.2f}" if k in s else "–" for k in ("plant", "controller", "adaptation (in controller)"))
         out.append(f"| {r['device']} | {r['dtype']} | {r['batch']} | {r['path']} | {r['env_steps_per_s']:,.0f} | "
-                   f"{r['ratio_to_numpy']:.1f} | {r['step_ms']:.2f} | {s['plant']:.2f} | {s['controller']:.2f} | "
-                   f"{s['adaptation (in controller)']:.2f} |")
+                   f"{r['ratio_to_numpy']:.1f} | {r['step_ms']:.3f} | {split} |")
     if data.get("memory"):
         out += ["", "| B | peak RSS [MB] | idle RSS [MB] | per environment [kB] |", "|---|---|---|---|"]
         for r in data["memory"]:

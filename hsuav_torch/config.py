@@ -130,7 +130,7 @@ class SimConfig:
     dtype: str = "float64"
     log_dt: float = 0.02  # s between logged samples; 0 disables trajectory logging
     integrator: str = "rk4"
-    compile: bool = False  # fast path: torch.compile the plant step (compiles once per run, ~1 min on CPU)
+    compile: bool = False  # fast path: one compiled graph per controller period; 1.5-3 min to compile on CPU (cached)
     progress: bool = False
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 

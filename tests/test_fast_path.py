@@ -30,3 +30,97 @@ def test_without_logging_only_per_environment_state_is_kept() -> None:
         assert r.signals == {} and r.time.numel() == 0
         assert all(v.shape == (4,) for v in r.metrics.values())
     assert long.info["env_steps"] == 4 * short.info["env_steps"]
+
+
+# --- the formulations the compiled path traces, checked against the eager ones without compiling -------------
+
+@pytest.fixture
+def compiling(monkeypatch):
+    """Make the package take its ``torch.compile`` branches (written-out sums, where-chains) in eager mode."""
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+
+
+def _random_fit_arguments(n: int = 257) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(3)
+    u = lambda lo, hi: lo + (hi - lo) * torch.rand(n, generator=g, dtype=torch.float64)  # noqa: E731
+    return u(-1.0, 12.0), u(4.0, 24.0), u(-20.0, 20.0), u(-20.0, 20.0), u(-20.0, 20.0)
+
+
+@pytest.mark.parametrize("wrt", [None, "a", "d_left", "d_right", "d_rudder"])
+def test_written_out_fits_equal_the_monomial_table(wrt, monkeypatch) -> None:
+    from hsuav_torch.vehicle import aero
+
+    args = _random_fit_arguments()
+    dense = aero.evaluate_fits(*args, wrt=wrt)
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    written = aero.evaluate_fits(*args, wrt=wrt)
+    for name, v in dense.items():
+        torch.testing.assert_close(written[name], v, rtol=1e-12, atol=1e-14, msg=name)  # sums of terms up to ~1
+
+
+def test_atmosphere_where_chain_equals_the_table_lookup(monkeypatch) -> None:
+    from hsuav_torch.vehicle.atmosphere import atmosphere
+
+    # Layer boundaries (geopotential 11, 20, 32, 47, 51, 71 km) and the 0.5 km steps of M/M0 are hit exactly.
+    h = torch.cat((torch.linspace(-5_000.0, 86_000.0, 9_101, dtype=torch.float64),
+                   torch.tensor([11_019.0, 20_063.0, 32_162.0, 47_350.0, 51_413.0, 71_802.0, 80_500.0, 85_500.0],
+                                dtype=torch.float64)))
+    ref = atmosphere(h)
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    out = atmosphere(h, check=False)
+    for k in ref:
+        torch.testing.assert_close(out[k], ref[k], rtol=1e-14, atol=0.0, msg=k)
+
+
+def test_small_sum_written_out_equals_sum(compiling: None) -> None:
+    from hsuav_torch.fast_path import small_sum
+
+    t = torch.randn(5, 4, 8, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    for dim in (1, 2, -1):
+        torch.testing.assert_close(small_sum(t, dim), t.sum(dim))
+        torch.testing.assert_close(small_sum(t, dim, keepdim=True), t.sum(dim, keepdim=True))
+
+
+def test_closed_form_3x3_solve_matches_lapack_and_zeroes_singular_systems() -> None:
+    from hsuav_torch.control.dsc import solve3
+
+    g = torch.Generator().manual_seed(1)
+    a = torch.randn(64, 3, 3, dtype=torch.float64, generator=g)
+    b = torch.randn(64, 3, dtype=torch.float64, generator=g)
+    torch.testing.assert_close(solve3(a, b), torch.linalg.solve(a, b), rtol=1e-9, atol=1e-12)
+    a[0, 2] = a[0, 0] + a[0, 1]  # rank 2 exactly
+    a[1, 1] = 0.0 * a[1, 1]
+    a[1, :, 0] = 0.0  # a zero column
+    a[2, 0, 0] = float("nan")
+    x = solve3(a, b)
+    assert torch.equal(x[1], torch.zeros(3, dtype=torch.float64)) and torch.equal(x[2], torch.zeros(3, dtype=torch.float64))
+    assert torch.isfinite(x).all()
+
+
+def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -> None:
+    """The whole controller step with every compile-time branch taken, against the eager step, float64."""
+    from hsuav_torch.sim.closed_loop import as_experiment_config, build, command_table, commands_from_row
+
+    cfg = _cfg(False)
+    cfg.sim.batch_size = 8
+    cfg = as_experiment_config(cfg)
+    outs = []
+    for patched in (False, True):
+        if patched:
+            monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+        vehicle, plant, ctrl, scenario, tr = build(cfg)
+        x0 = tr.x.expand(8, 12).contiguous() + 1e-3 * torch.randn(8, 12, dtype=torch.float64,
+                                                                   generator=torch.Generator().manual_seed(2))
+        u0 = tr.u.expand(8, 4).contiguous()
+        ctrl.reset(x0, u0)
+        names, table = command_table(scenario, tr, [3.0], x0)
+        cmd = commands_from_row(names, table[0], scenario.mode, 8)
+        with torch.no_grad():
+            s = plant.initial_state(x0, u0)
+            for _ in range(3):
+                x, u = plant.split(s)
+                uc, tel = ctrl.step(x, u, cmd, cfg.controller.dt)
+                s, outside = plant.advance(s, uc, cfg.sim.dt)
+        outs.append((s, uc, tel["N3"], ctrl.approx["loop3"].W.clone(), ctrl.approx["loop3"].V.clone()))
+    for eager, written in zip(*outs):
+        torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)

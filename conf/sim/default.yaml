@@ -5,7 +5,7 @@ device: cpu
 dtype: float64
 log_dt: 0.02       # s between logged samples (0: no trajectory logging)
 integrator: rk4
-compile: false     # fast path: torch.compile the plant step
+compile: false     # fast path: torch.compile each controller period into one graph (docs/performance.md)
 progress: true     # tqdm bar when run in a terminal
 envelope:          # an environment leaving it counts as diverged: frozen, reported
   alpha_max_deg: 30.0

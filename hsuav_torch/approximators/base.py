@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
+from ..fast_path import small_sum
 
 __all__ = ["Approximator", "MODIFICATIONS"]
 
@@ -97,7 +98,7 @@ class Approximator(nn.Module):
         """gain * dt per environment [B, 1, 1], normalised by 1 + |s|^2 and zeroed where not ``active``."""
         k = torch.full((s.shape[0], 1, 1), gain * dt, dtype=s.dtype, device=s.device)
         if self.normalize:
-            k = k / (1.0 + s.flatten(1).pow(2).sum(1)).view(-1, 1, 1)
+            k = k / (1.0 + small_sum(s.flatten(1).pow(2), 1)).view(-1, 1, 1)
         if active is not None:
             k = k * active.to(s.dtype).view(-1, 1, 1)
         return k

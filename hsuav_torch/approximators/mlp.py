@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
+from ..fast_path import small_sum
 from .base import Approximator
 
 __all__ = ["MLP", "ACTIVATIONS"]
@@ -57,7 +58,7 @@ class MLP(Approximator):
 
     def _hidden(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         xb = torch.cat((X, torch.ones_like(X[:, :1])), dim=-1)  # [B, n_in + 1]
-        a = torch.einsum("bi,bih->bh", xb, self.V)  # V^T Xb
+        a = small_sum(xb.unsqueeze(-1) * self.V, 1)  # V^T Xb (elementwise products: fusable, no batched GEMM)
         if self.activation == "sigmoid":
             S = torch.sigmoid(a)
             dS = S * (1.0 - S)
@@ -68,14 +69,14 @@ class MLP(Approximator):
 
     def forward(self, X: Tensor) -> Tensor:
         _, _, S, _ = self._hidden(X)
-        return torch.einsum("bh,bho->bo", S, self.W)
+        return small_sum(S.unsqueeze(-1) * self.W, 1)
 
     @torch.no_grad()
     def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
         xb, a, S, dS = self._hidden(X)
         kw = self._rate_scale(S, dt, self.gamma_w, active)
         kv = self._rate_scale(S, dt, self.gamma_v, active)
-        wz = torch.einsum("bho,bo->bh", self.W, z)  # W z
+        wz = small_sum(self.W * z.unsqueeze(1), -1)  # W z
         dW = kw * ((S - dS * a).unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
         dV = kv * (xb.unsqueeze(-1) * (dS * wz).unsqueeze(1) - self._leak(z, self.sigma_v) * self.V)
         self.W += dW
@@ -85,6 +86,6 @@ class MLP(Approximator):
         if not self.use_robust:
             return torch.zeros_like(z)
         xb, a, _, dS = self._hidden(X)
-        sw = (dS.unsqueeze(-1) * self.W).flatten(1).pow(2).sum(1)  # |S' W|_F^2
-        gain = (xb.pow(2).sum(1) * sw + (dS * a).pow(2).sum(1) + self.c0) / self.eta
+        sw = small_sum((dS.unsqueeze(-1) * self.W).flatten(1).pow(2), 1)  # |S' W|_F^2
+        gain = (small_sum(xb.pow(2), 1) * sw + small_sum((dS * a).pow(2), 1) + self.c0) / self.eta
         return z * gain.unsqueeze(-1)

@@ -19,12 +19,14 @@ from torch import Tensor, nn
 
 from ..approximators import Approximator, get_approximator
 from ..config import ControllerConfig, LoopApproximatorConfig
+from ..fast_path import small_sum
 from ..vehicle.dynamics import WingedCone
 from ..vehicle.actuators import surfaces_beyond
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "FEATURES", "b1_matrix", "b1_inverse", "throttle_for_thrust_coefficient"]
+__all__ = ["DynamicSurfaceController", "FEATURES", "b1_matrix", "b1_inverse", "matvec", "solve3",
+           "throttle_for_thrust_coefficient"]
 
 
 def b1_matrix(alpha: Tensor, beta: Tensor) -> Tensor:
@@ -41,6 +43,22 @@ def b1_inverse(alpha: Tensor, beta: Tensor) -> Tensor:
     z, o = torch.zeros_like(alpha), torch.ones_like(alpha)
     return torch.stack((torch.stack((z, sa, ca * cb), -1), torch.stack((o, z, sb), -1),
                         torch.stack((z, -ca, sa * cb), -1)), -2)
+
+
+def matvec(m: Tensor, v: Tensor) -> Tensor:
+    """m v for a batch of small matrices m [B, n, k] and vectors v [B, k] -> [B, n], elementwise (fusable)."""
+    return small_sum(m * v.unsqueeze(-2), -1)
+
+
+def solve3(a: Tensor, b: Tensor) -> Tensor:
+    """x with a x = b for a [B, 3, 3], b [B, 3], in closed form (adjugate over determinant), and 0 where a is
+    singular or not finite. Elementwise, so it fuses with the rest of the step (no batched LAPACK call)."""
+    r0, r1, r2 = a.unbind(-2)
+    c0, c1, c2 = torch.linalg.cross(r1, r2), torch.linalg.cross(r2, r0), torch.linalg.cross(r0, r1)
+    det = small_sum(r0 * c0, -1, keepdim=True)
+    x = (c0 * b[:, 0:1] + c1 * b[:, 1:2] + c2 * b[:, 2:3]) / torch.where(det == 0, torch.ones_like(det), det)
+    ok = (det != 0) & torch.isfinite(small_sum(x, -1, keepdim=True))
+    return torch.where(ok, x, torch.zeros_like(x))
 
 
 def throttle_for_thrust_coefficient(ct: Tensor) -> Tensor:
@@ -91,7 +109,6 @@ class DynamicSurfaceController(nn.Module):
     model : WingedCone with nominal parameters (multipliers 1) and batch B: what the controller knows.
     cfg : ControllerConfig.  approximators : dict loop1/loop2/loop3 -> LoopApproximatorConfig.
     mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
-    compile : bool, run each step through ``torch.compile`` (call it under ``torch.no_grad()``).
     trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
     max_deflection : rad, actuator position limit (for the saturation mask).
     seed : int, seeds the MLP initial hidden weights.
@@ -100,8 +117,7 @@ class DynamicSurfaceController(nn.Module):
     """
 
     def __init__(self, model: WingedCone, cfg: ControllerConfig, approximators: dict[str, LoopApproximatorConfig],
-                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0,
-                 compile: bool = False) -> None:
+                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0) -> None:
         super().__init__()
         self.model, self.cfg = model, cfg
         B, dt, dev = model.batch_size, model.dtype, model.device
@@ -122,9 +138,6 @@ class DynamicSurfaceController(nn.Module):
         self.filter2 = FirstOrderFilter(cfg.tau2)
         self.filter3 = FirstOrderFilter(cfg.tau3)
         self.delta_bar = FirstOrderFilter(cfg.tau_delta)
-        # The fast path compiles the whole step (its filter and weight updates included); the first call
-        # after reset(), when the filters start, compiles a second graph.
-        self._step = torch.compile(self._control, dynamic=False) if compile else self._control
 
     def model_terms(self, x: Tensor, u0: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor]:
         """Nominal forces and moments, state derivative [B, 12] and b2 [B, 3, 3] at (x, u0)."""
@@ -189,10 +202,6 @@ class DynamicSurfaceController(nn.Module):
         u_cmd : Tensor [B, 4], actuator commands [de, da, dr (rad), phi].
         telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3, approximator outputs, ...).
         """
-        return self._step(x, u0, cmd, dt)
-
-    def _control(self, x: Tensor, u0: Tensor, cmd: dict[str, Tensor], dt: float) -> tuple[Tensor, dict[str, Tensor]]:
-        """The control law of :meth:`step` (what the fast path compiles)."""
         c, model = self.cfg, self.model
         x2, x3 = x[:, 6:9], x[:, 9:12]
         fm, dx, b2 = self.model_terms(x, u0)
@@ -219,18 +228,16 @@ class DynamicSurfaceController(nn.Module):
             x2d, x2d_dot = self.prefilter.x, self.prefilter.v
         z2 = x2 - x2d
         ctx["z2"] = z2
-        f2 = dx[:, 6:9] - (b1 @ x3.unsqueeze(-1)).squeeze(-1)
+        f2 = dx[:, 6:9] - matvec(b1, x3)
         X2 = self.features("loop2", ctx)
         n2, r2 = self.approx["loop2"](X2), self.approx["loop2"].robust(X2, z2)
-        x3_bar = (b1_inverse(x[:, 6], x[:, 7]) @ (-c.k2 * z2 - f2 + x2d_dot - n2 - r2).unsqueeze(-1)).squeeze(-1)
+        x3_bar = matvec(b1_inverse(x[:, 6], x[:, 7]), -c.k2 * z2 - f2 + x2d_dot - n2 - r2)
         x3d, x3d_dot = self.filter3.output(x3_bar)
         z3 = x3 - x3d
         X3 = self.features("loop3", ctx)
         n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3)
-        rhs = -c.k3 * z3 - dx[:, 9:12] + x3d_dot - (b1.transpose(-1, -2) @ z2.unsqueeze(-1)).squeeze(-1) - n3 - v3
-        du, info = torch.linalg.solve_ex(b2, rhs.unsqueeze(-1))
-        du = torch.where((info == 0).unsqueeze(-1), du.squeeze(-1), torch.zeros_like(rhs))
-        surfaces = u0[:, :3] + du
+        rhs = -c.k3 * z3 - dx[:, 9:12] + x3d_dot - matvec(b1.transpose(-1, -2), z2) - n3 - v3
+        surfaces = u0[:, :3] + solve3(b2, rhs)
         # Speed: PI through the nominal thrust and drag, V_dot = (T cos a cos b - D)/m - g sin gamma.
         zv = x[:, 3] - cmd["V_c"]
         v_dot_d = -c.k_v * zv - c.k_vi * self.v_int
@@ -259,7 +266,8 @@ class DynamicSurfaceController(nn.Module):
 
     def _saturated(self, surfaces: Tensor) -> Tensor:
         """Bool [B]: any physical surface command beyond the position limit."""
-        return surfaces_beyond(surfaces, self.max_deflection).any(-1)
+        left, right, rudder = surfaces_beyond(surfaces, self.max_deflection).unbind(-1)
+        return left | right | rudder
 
     def lyapunov(self, tel: dict[str, Tensor]) -> Tensor:
         """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W)."""

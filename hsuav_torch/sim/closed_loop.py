@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from typing import Any
@@ -13,6 +14,7 @@ from torch import Tensor
 from ..config import EnvelopeConfig, ExperimentConfig, validate
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
+from ..fast_path import compile_step, steady_loop
 from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 from .faults import Faults
@@ -52,11 +54,10 @@ def build(cfg: ExperimentConfig):
     _check_commands(scenario, tr, cfg)
     act = ActuatorParams(**vars(cfg.actuator))
     faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed)
-    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults, compile=cfg.sim.compile)
+    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed,
-                                          compile=cfg.sim.compile)
+                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed)
     return vehicle, plant, controller, scenario, tr
 
 
@@ -79,14 +80,25 @@ def _check_commands(scenario, tr, cfg: ExperimentConfig) -> None:
                                   f"(controller.alpha_min_deg/alpha_max_deg, mu_max_deg; |beta|, |gamma| <= 5 deg)")
 
 
-def _commands(scenario, t: float, tr, B: int, like: Tensor) -> dict[str, Tensor]:
-    c = scenario.commands(t, tr)
-    full = lambda v: torch.full((B,), float(v), dtype=like.dtype, device=like.device)  # noqa: E731
-    out = {"V_c": full(c["V_c"]), "beta_c": full(c["beta_c"])}
-    if scenario.mode == "attitude":
-        out["x2c"] = torch.stack((full(c["alpha_c"]), full(c["beta_c"]), full(c["mu_c"])), -1)
+def command_table(scenario, tr, times: list[float], like: Tensor) -> tuple[tuple[str, ...], Tensor]:
+    """The scenario's commands at ``times`` (s) as (names, table [len(times), n]) on ``like``'s device and dtype.
+
+    Evaluated once before the run, so that a controller period reads one row and runs no Python per command.
+    """
+    names = tuple(scenario.commands(times[0], tr))
+    rows = [[float(c[n]) for n in names] for c in (scenario.commands(t, tr) for t in times)]
+    return names, torch.tensor(rows, dtype=like.dtype, device=like.device)
+
+
+def commands_from_row(names: tuple[str, ...], row: Tensor, mode: str, B: int) -> dict[str, Tensor]:
+    """The controller's command dict (``V_c``, ``beta_c`` [B] and ``x2c`` [B, 3] or ``x1c`` [B, 2]) from one
+    row [n] of :func:`command_table`."""
+    c = dict(zip(names, row.unbind(-1)))
+    out = {"V_c": c["V_c"].expand(B), "beta_c": c["beta_c"].expand(B)}
+    if mode == "attitude":
+        out["x2c"] = torch.stack((c["alpha_c"], c["beta_c"], c["mu_c"])).expand(B, 3)
     else:
-        out["x1c"] = torch.stack((full(c["gamma_c"]), full(c["chi_c"])), -1)
+        out["x1c"] = torch.stack((c["gamma_c"], c["chi_c"])).expand(B, 2)
     return out
 
 
@@ -103,6 +115,54 @@ def _divergence(x: Tensor, env: EnvelopeConfig) -> tuple[Tensor, Tensor]:
               (x[:, 0] < env.altitude_min) | (x[:, 0] > env.altitude_max))
     stacked = torch.stack(checks, -1)
     return stacked.any(-1), torch.where(stacked.any(-1), stacked.long().argmax(-1), torch.full_like(x[:, 0], -1).long())
+
+
+class ControllerPeriod:
+    """One controller period of the closed loop for the whole batch; the unit the fast path compiles.
+
+    Measure, run the controller (its adaptation and filters included), accumulate the metrics, integrate the
+    plant over the period in ``n_sub`` steps of ``dt`` with the commands held, count fit-range exits, and check
+    the flight envelope, freezing diverged environments. No host synchronisation and no Python that depends on
+    the data, so that ``torch.compile`` makes one graph of it (:func:`~hsuav_torch.fast_path.compile_step`).
+
+    Call with the joint state ``s`` [B, 17], the measured surfaces of the previous period ``u_prev`` [B, 4] and
+    one row of :func:`command_table`. Returns a dict: ``s`` (next joint state, frozen where diverged), ``x``
+    [B, 12], ``u_meas`` [B, 4], ``u_cmd`` [B, 4], ``cmd``, ``tel`` (the controller's telemetry), ``new`` (bool
+    [B], diverged in this period), ``reason`` (index into DIVERGENCE_REASONS [B]) and ``exits`` (fit-range
+    exits per environment [B] in this period).
+    """
+
+    def __init__(self, plant: ActuatedPlant, ctrl: DynamicSurfaceController, metrics: StreamingMetrics,
+                 cfg: ExperimentConfig, mode: str, names: tuple[str, ...], u_trim: Tensor) -> None:
+        self.plant, self.ctrl, self.metrics, self.faults = plant, ctrl, metrics, plant.faults
+        self.mode, self.names, self.u_trim = mode, names, u_trim
+        self.envelope, self.dt, self.dtc = cfg.sim.envelope, cfg.sim.dt, cfg.controller.dt
+        self.n_sub = round(self.dtc / self.dt)
+
+    def control(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
+        """The controller's half of the period (no plant step): also what the run's last sample does."""
+        x, u_meas = self.plant.split(s)
+        cmd = commands_from_row(self.names, row, self.mode, s.shape[0])
+        u_cmd, tel = self.ctrl.step(self.faults.measure(x), u_meas, cmd, self.dtc)
+        errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
+                "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
+        if "z1" in tel:
+            errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
+        self.metrics.update(errs, u_meas[:, :3] - self.u_trim[:, :3], (u_meas[:, :3] - u_prev[:, :3]) / self.dtc,
+                            tel["saturated"])
+        return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel}
+
+    def __call__(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
+        out = self.control(s, u_prev, row)
+        u_cmd = out["u_cmd"]
+        s_next, exits = s, torch.zeros_like(self.metrics.diverged, dtype=torch.int64)
+        for _ in range(self.n_sub):
+            s_next, outside = self.plant.advance(s_next, u_cmd, self.dt)
+            exits = exits + outside
+        div, reason = _divergence(s_next[:, :12], self.envelope)
+        new = div & ~self.metrics.diverged
+        s_next = torch.where((div | self.metrics.diverged).unsqueeze(-1), s, s_next)
+        return {**out, "s": s_next, "new": new, "reason": reason, "exits": exits}
 
 
 def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) -> SimResult:
@@ -137,43 +197,40 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else ("gamma", "chi", "alpha", "beta", "mu", "V")
     metrics = StreamingMetrics(channels, B, dev)
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
+    names, table = command_table(scenario, tr, [k * dtc for k in range(n_ctrl + 1)], x0)
+    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u_trim)
+    run_period = compile_step(period, B) if cfg.sim.compile else period
     u_prev = u_trim.clone()
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
     k = 0
-    with torch.no_grad() if cfg.sim.compile else torch.inference_mode():
+    grad_mode = torch.no_grad() if cfg.sim.compile else torch.inference_mode()  # compiled graphs reject inference tensors
+    with grad_mode, contextlib.ExitStack() as stance:
         try:
             for k in range(n_ctrl + 1):
                 t = k * dtc
                 faults.update(t, s[:, 12:15])
                 s = plant.hold_stuck(s)
-                x, u_meas = plant.split(s)
                 vehicle.disturbance = faults.disturbance(t)
-                cmd = _commands(scenario, t, tr, B, x)
-                u_cmd, tel = ctrl.step(faults.measure(x), u_meas, cmd, dtc)
-                errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
-                        "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
-                if "z1" in tel:
-                    errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
-                metrics.update(errs, u_meas[:, :3] - u_trim[:, :3], (u_meas[:, :3] - u_prev[:, :3]) / dtc,
-                               tel["saturated"])
-                u_prev = u_meas
+                last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
+                # The first period runs eagerly: it starts the filters, so that the fast path compiles one graph.
+                fn = period.control if last else run_period if k else period
+                out = fn(s, u_prev, table[k])
+                if k == 1 and cfg.sim.compile:  # compiled and checked with the full guards: skip them from now on
+                    stance.enter_context(steady_loop())
                 if rec is not None and k % every == 0:
-                    _record(rec, t, x, u_meas, u_cmd, cmd, tel, ctrl)
-                if k == n_ctrl:
+                    _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl)
+                if last:
                     break
-                s_old = s
-                for _ in range(n_sub):
-                    s = plant.step(s, u_cmd, dt, warn=True)
-                div, reason = _divergence(s[:, :12], cfg.sim.envelope)
-                new = div & ~metrics.diverged
+                vehicle.count_exits(out["exits"])
+                new = out["new"]
                 if bool(new.any()):
                     for i in torch.nonzero(new).flatten().tolist():
-                        records.append({"env": i, "time_s": t + dtc, "reason": DIVERGENCE_REASONS[int(reason[i])],
-                                        "state": dict(zip(STATE_NAMES, s_old[i, :12].double().tolist()))})
-                    metrics.mark_diverged(new, t + dtc, reason)
-                s = torch.where(metrics.diverged.unsqueeze(-1), s_old, s)  # frozen where diverged
+                        records.append({"env": i, "time_s": t + dtc, "reason": DIVERGENCE_REASONS[int(out["reason"][i])],
+                                        "state": dict(zip(STATE_NAMES, s[i, :12].double().tolist()))})
+                    metrics.mark_diverged(new, t + dtc, out["reason"])
+                s, u_prev = out["s"], out["u_meas"]
                 if progress is not None and k % 500 == 0:
                     progress(k / n_ctrl)
         except KeyboardInterrupt as err:

@@ -22,20 +22,15 @@ class ActuatedPlant:
     actuator : ActuatorParams
     integrator : str, ``"rk4"`` (default) or ``"euler"``; inputs are held over a step (ZOH)
     faults : Faults or None; the airframe then feels the faulty surfaces, and stuck surfaces stop moving
-    compile : bool, integrate with ``torch.compile`` (the fast path: one fused graph per step, compiled on
-        the first call for the batch size and dtype; the step then runs under ``torch.no_grad()``, since
-        compiled graphs do not accept inference tensors)
     """
 
     def __init__(self, vehicle: WingedCone, actuator: ActuatorParams | None = None,
-                 integrator: str = "rk4", faults: Faults | None = None, compile: bool = False) -> None:
+                 integrator: str = "rk4", faults: Faults | None = None) -> None:
         self.vehicle = vehicle
         self.faults = faults
-        self.compiled = bool(compile)
         self.actuators = Actuators(actuator or ActuatorParams(), vehicle.vehicle)
         self._integrate = get_integrator(integrator)
         self.n_state = vehicle.n_state + Actuators.n_state
-        self._advance = torch.compile(self.integrate, dynamic=False) if self.compiled else self.integrate
 
     def initial_state(self, x: Tensor, u: Tensor) -> Tensor:
         """Joint state [B, 17] with the actuators at rest at ``u`` [B, 4]; x: [B, 12]."""
@@ -64,13 +59,13 @@ class ActuatedPlant:
             return s
         return torch.cat((s[:, :12], torch.where(f.stuck, f.stuck_position, s[:, 12:15]), s[:, 15:]), -1)
 
-    def integrate(self, s: Tensor, uc: Tensor, dt: float) -> Tensor:
-        """The joint state after ``dt`` (s) with commands ``uc`` held (no bookkeeping; what the fast path compiles)."""
-        return self._integrate(self.derivatives, s, uc, dt)
+    def advance(self, s: Tensor, uc: Tensor, dt: float) -> tuple[Tensor, Tensor]:
+        """(joint state after ``dt`` (s) with commands ``uc`` held, bool [B] of environments whose state or input
+        at the start was outside the fits' validity range). No side effects: what the fast path compiles."""
+        return self._integrate(self.derivatives, s, uc, dt), self.vehicle.outside_fit_range(*self.split(s))
 
     def step(self, s: Tensor, uc: Tensor, dt: float, warn: bool = True) -> Tensor:
         """Advance the joint state by ``dt`` (s) with commands ``uc`` held; counts fit-range exits."""
-        with torch.no_grad() if self.compiled else torch.inference_mode():
-            x, u = self.split(s)
-            self.vehicle.flag_validity(x, u, warn)
-            return self._advance(s, uc, dt)
+        s_next, outside = self.advance(s, uc, dt)
+        self.vehicle.count_exits(outside, warn)
+        return s_next

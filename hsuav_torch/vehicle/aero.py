@@ -142,13 +142,18 @@ def _parse(text: str) -> dict[tuple[int, int, int], float]:
 
 
 class _PolySet:
-    """Polynomials in n variables evaluated together as (monomials [..., n_mono]) @ (coefficients [n_mono, k]).
+    """Polynomials in n variables, evaluated together.
 
-    ``columns`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output.
+    ``columns`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output. Eager
+    code evaluates them as (monomials [..., n_mono]) @ (coefficients [n_mono, k]): a few large ops.
+    Under ``torch.compile`` they are written out term by term over the non-zero coefficients only
+    (262 of the 44 x 18 of the fits), elementwise ops that the compiler fuses into the step's kernel
+    instead of materialising the [..., n_mono, n_vars] gather. Both give the same values to rounding.
     """
 
-    def __init__(self, columns: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
-        self.n_vars = n_vars
+    def __init__(self, name: str, columns: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
+        self.name, self.n_vars, self.n_out = name, n_vars, len(columns)
+        _POLYSETS[name] = self
         self.exps = sorted({e for col in columns for e in col})
         self.coef = [[col.get(e, 0.0) for col in columns] for e in self.exps]
         self.max_exp = max(max(e) for e in self.exps)
@@ -169,13 +174,63 @@ class _PolySet:
             self._cache[key] = (flat.to(device), coef.to(device=device, dtype=dtype), exps.to(device=device, dtype=dtype))
         return self._cache[key]
 
-    def __call__(self, *variables: Tensor, wrt: int | None = None) -> Tensor:
-        """Values [..., k] of the polynomials (or their derivatives in variable number ``wrt``)."""
+    def terms(self, wrt: int | None, cols: range) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
+        """Per output in ``cols``: its non-zero (exponents, coefficient) terms, differentiated in ``wrt``.
+
+        Cached; ``torch.compile`` takes the result as a constant (no guard on each of the table's entries,
+        which made the compiled step's guard check cost ~0.2 ms).
+        """
+        return _terms(self.name, wrt, cols.start, cols.stop)
+
+    def _written_out(self, variables: tuple[Tensor, ...], wrt: int | None, cols: range) -> list[Tensor]:
+        powers = [[torch.ones_like(v), v] for v in variables]
+        mono: dict[tuple[int, ...], Tensor] = {}
+
+        def monomial(e: tuple[int, ...]) -> Tensor:
+            if e not in mono:
+                factors = []
+                for v, k in enumerate(e):
+                    while len(powers[v]) <= k:
+                        powers[v].append(powers[v][-1] * variables[v])
+                    if k:
+                        factors.append(powers[v][k])
+                mono[e] = functools.reduce(torch.mul, factors) if factors else powers[0][0]
+            return mono[e]
+
+        return [functools.reduce(torch.add, [c * monomial(e) for e, c in col]) if col else torch.zeros_like(variables[0])
+                for col in self.terms(wrt, cols)]
+
+    def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
+        """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``)."""
+        variables = torch.broadcast_tensors(*variables)
+        if torch.compiler.is_compiling():
+            return torch.stack(self._written_out(variables, wrt, range(self.n_out)[cols]), dim=-1)
         flat, coef, exps = self._tables(variables[0].device, variables[0].dtype, wrt)
-        v = torch.stack(torch.broadcast_tensors(*variables), dim=-1)  # [..., n_vars]
+        v = torch.stack(variables, dim=-1)  # [..., n_vars]
         powers = torch.pow(v.unsqueeze(-1), exps).flatten(-2)  # [..., n_vars * (max_exp + 1)]
         mono = powers[..., flat].prod(-1)  # [..., n_mono]
-        return mono @ coef
+        return mono @ coef[:, cols]
+
+
+_POLYSETS: dict[str, "_PolySet"] = {}
+_TERMS: dict[tuple, tuple] = {}
+
+
+@torch.compiler.assume_constant_result
+def _terms(name: str, wrt: int | None, start: int, stop: int) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
+    """Non-zero terms of the outputs start..stop-1 of the polynomial set ``name`` (see :meth:`_PolySet.terms`)."""
+    key = (name, wrt, start, stop)
+    if key not in _TERMS:
+        poly, out = _POLYSETS[name], []
+        for j in range(start, stop):
+            col = []
+            for e, row in zip(poly.exps, poly.coef):
+                c = row[j] * (1.0 if wrt is None else e[wrt])
+                if c != 0.0:
+                    col.append((e if wrt is None else e[:wrt] + (e[wrt] - 1,) + e[wrt + 1:], c))
+            out.append(tuple(col))
+        _TERMS[key] = tuple(out)
+    return _TERMS[key]
 
 
 def _columns() -> tuple[list[dict[tuple[int, ...], float]], tuple[str, ...]]:
@@ -210,7 +265,7 @@ def _columns() -> tuple[list[dict[tuple[int, ...], float]], tuple[str, ...]]:
 
 
 _COLUMNS, _NAMES = _columns()
-_FITS = _PolySet(_COLUMNS, 5)
+_FITS = _PolySet("fits", _COLUMNS, 5)
 _INDEX = {n: i for i, n in enumerate(_NAMES)}
 _CONTROL = slice(_INDEX["CL_control"], _INDEX["Cn_control"] + 1)
 
@@ -241,10 +296,10 @@ def control_increments(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud
     dimension of 3 (left elevon, right elevon, rudder).
     """
     if wrt == "d":
-        parts = [_FITS(a, M, dl, dr_elevon, drud, wrt=slot)[..., _CONTROL] for slot in (2, 3, 4)]
+        parts = [_FITS(a, M, dl, dr_elevon, drud, wrt=slot, cols=_CONTROL) for slot in (2, 3, 4)]
         stacked = torch.stack(parts, dim=-1)  # [..., 6, 3]
         return {n: stacked[..., i, :] for i, n in enumerate(COEFFS)}
-    v = _FITS(a, M, dl, dr_elevon, drud, wrt=0 if wrt == "a" else None)[..., _CONTROL]
+    v = _FITS(a, M, dl, dr_elevon, drud, wrt=0 if wrt == "a" else None, cols=_CONTROL)
     return {n: v[..., i] for i, n in enumerate(COEFFS)}
 
 
@@ -253,7 +308,7 @@ def cm_rudder(a: Tensor, M: Tensor, d: Tensor) -> Tensor:
     return _CM_RUDDER(a, M, d)[..., 0]
 
 
-_CM_RUDDER = _PolySet([_parse(_RUDDER["Cm"])], 3)
+_CM_RUDDER = _PolySet("cm_rudder", [_parse(_RUDDER["Cm"])], 3)
 
 
 def aero_groups(a: Tensor, M: Tensor, beta: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor

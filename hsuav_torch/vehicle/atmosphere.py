@@ -49,22 +49,38 @@ def _layer_bases() -> tuple[list[float], list[float]]:
     return tb, pb
 
 
-_TB, _PB = _layer_bases()
+_TB, _PB = (tuple(v) for v in _layer_bases())
 # Table 8: ratio M/M0 of mean molecular weight, geometric altitude 80-86 km every 0.5 km.
 _MRATIO_Z = tuple(80_000.0 + 500.0 * i for i in range(13))
 _MRATIO = (1.0, 0.999996, 0.999988, 0.999969, 0.999938, 0.999904, 0.999864,
            0.999822, 0.999778, 0.999731, 0.999681, 0.999627, 0.999579)
 
-_TABLE_CACHE: dict[tuple[torch.device, torch.dtype], tuple[Tensor, ...]] = {}
+_TABLE_CACHE: dict[tuple[tuple[float, ...], torch.device, torch.dtype], Tensor] = {}
 
 
-def _tables(device: torch.device, dtype: torch.dtype) -> tuple[Tensor, ...]:
-    key = (device, dtype)
+def _table(values: tuple[float, ...], like: Tensor) -> Tensor:
+    """``values`` as a tensor on the device and dtype of ``like`` (cached)."""
+    key = (values, like.device, like.dtype)
     if key not in _TABLE_CACHE:
-        mk = lambda v: torch.tensor(v, device=device, dtype=dtype)  # noqa: E731
-        _TABLE_CACHE[key] = (mk(_HB[1:]), mk(_HB), mk(_LB), mk(_TB), mk(_PB), mk(_MRATIO_Z[1:]),
-                             mk(_MRATIO_Z), mk(_MRATIO))
+        _TABLE_CACHE[key] = torch.tensor(values, device=like.device, dtype=like.dtype)
     return _TABLE_CACHE[key]
+
+
+def _segment(x: Tensor, bounds: tuple[float, ...], *tables: tuple[float, ...]) -> list[Tensor]:
+    """Entry i of each table, with i the number of ``bounds`` (ascending) at or below ``x`` (any shape).
+
+    Eager code looks the segment up with one ``bucketize`` and gathers (tables as tensors); under
+    ``torch.compile`` it is a chain of ``where`` over the bounds with the entries as constants, elementwise and free
+    of integer indices, so the step's kernel stays vectorised.
+    """
+    if torch.compiler.is_compiling():
+        out = [torch.full_like(x, t[0]) for t in tables]
+        for k, b in enumerate(bounds, start=1):
+            above = x >= b
+            out = [torch.where(above, t[k], o) for o, t in zip(out, tables)]
+        return out
+    i = torch.bucketize(x, _table(bounds, x), right=True)
+    return [_table(t, x)[i] for t in tables]
 
 
 def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
@@ -93,10 +109,8 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
             raise EnvelopeError(
                 f"atmosphere: altitude h={h[bad].flatten()[0].item():.6g} m outside the US-1976 range "
                 f"[{H_MIN:.0f}, {H_MAX:.0f}] m")
-    hb_inner, hb, lb, tb, pb, mz_inner, mz, mr = _tables(h.device, h.dtype)
     geop = R0 * h / (R0 + h)  # geopotential altitude, US-1976 eq. 18
-    i = torch.bucketize(geop, hb_inner, right=True)
-    hb_i, lb_i, tb_i, pb_i = hb[i], lb[i], tb[i], pb[i]
+    hb_i, lb_i, tb_i, pb_i = _segment(geop, _HB[1:], _HB, _LB, _TB, _PB)
     t_m = tb_i + lb_i * (geop - hb_i)  # molecular-scale temperature, eq. 23
     isothermal = lb_i == 0.0
     safe_l = torch.where(isothermal, torch.ones_like(lb_i), lb_i)
@@ -106,7 +120,7 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
     density = pressure / (R_AIR * t_m)  # eq. 42 with T_M, valid with M variable
     speed = torch.sqrt(GAMMA * R_AIR * t_m)  # eq. 50: gamma R* T / M = gamma R T_M
     # Kinetic temperature T = T_M M/M0 (eq. 21); M/M0 departs from 1 only above 80 km (Table 8).
-    j = torch.bucketize(h.clamp(min=_MRATIO_Z[0], max=_MRATIO_Z[-1]), mz_inner, right=True).clamp(max=11)
-    frac = (h.clamp(min=_MRATIO_Z[0], max=_MRATIO_Z[-1]) - mz[j]) / 500.0
-    ratio = mr[j] + frac * (mr[j + 1] - mr[j])
+    hc = h.clamp(min=_MRATIO_Z[0], max=_MRATIO_Z[-1])
+    z_j, r_j, r_next = _segment(hc, _MRATIO_Z[1:12], _MRATIO_Z, _MRATIO, _MRATIO[1:])  # 12 segments of 0.5 km
+    ratio = r_j + (hc - z_j) / 500.0 * (r_next - r_j)
     return {"density": density, "temperature": t_m * ratio, "pressure": pressure, "speed_of_sound": speed}

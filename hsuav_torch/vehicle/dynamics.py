@@ -271,10 +271,13 @@ class WingedCone:
         qs = 0.5 * atm["density"] * V * V * self.s_ref
         a, m, d, _, d_in = self._fit_arguments(alpha, V / atm["speed_of_sound"], u)
         der = _aero.control_increments(a, m, d[:, 0], d[:, 1], d[:, 2], wrt="d")  # per deg of L, R, rudder
-        mix = torch.tensor([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 0.0, 1.0]], dtype=x.dtype, device=x.device)
         scale = d_in.to(x.dtype) * RAD2DEG  # per rad, zero where clipped
         k = self.multipliers
-        dc = {n: (k[f"{n}_control"].unsqueeze(-1) * der[n] * scale) @ mix.T for n in _COEFFS}  # [B, 3] per (de, da, dr)
+        dc = {}
+        for n in _COEFFS:  # per (de, da, dr): d/d de = d/dL + d/dR, d/d da = d/dL - d/dR (mix_elevons)
+            per_surface = k[f"{n}_control"].unsqueeze(-1) * der[n] * scale  # [B, 3] per (L, R, rudder)
+            left, right, rudder = per_surface.unbind(-1)
+            dc[n] = torch.stack((left + right, left - right, rudder), -1)
         ca, sa = torch.cos(alpha).unsqueeze(-1), torch.sin(alpha).unsqueeze(-1)
         qs_, xcg = qs.unsqueeze(-1), self.x_cg.unsqueeze(-1)
         roll = qs_ * self.span * dc["Cl"] / self.ixx.unsqueeze(-1)
@@ -340,7 +343,12 @@ class WingedCone:
 
     def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
         """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
-        self.validity_exits += self.outside_fit_range(x, u)
+        self.count_exits(self.outside_fit_range(x, u), warn)
+
+    def count_exits(self, outside: Tensor, warn: bool = True) -> None:
+        """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; warn the
+        first time any environment has left the fits' range (a host sync)."""
+        self.validity_exits += outside
         if warn and not self._warned and bool(self.validity_exits.any()):
             self._warned = True
             envs = torch.nonzero(self.validity_exits).flatten()[:8].tolist()

@@ -1,0 +1,59 @@
+"""The ``sim.compile`` fast path: how a controller period (controller, adaptation, plant RK4) is compiled.
+
+:func:`compile_step` is ``torch.compile`` with static shapes (one graph per batch size and dtype) and, on
+CPU at large batch sizes, inductor's vectorisation forced on. Inductor's heuristic otherwise falls
+back to scalar C++ loops for any fused kernel with 35 or more strided loads, which every fused step
+of this package has (the state is [B, n], so a component is read with stride n); forcing it roughly
+halves the plant step at B = 4096 (docs/performance.md). Sums over the small trailing dimensions of
+the controller (3 axes, 8 hidden units) are written out as additions when compiling (:func:`small_sum`):
+as reductions inductor may parallelise them over the short dimension, one thread barrier per
+environment, which cost 15 ms per controller step at B = 4096.
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+from typing import Callable, TypeVar
+
+import torch
+from torch import Tensor
+
+__all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum"]
+
+F = TypeVar("F", bound=Callable)
+
+# Large batches: inductor's vectorisation forced on, over all cores. Small batches: its defaults (scalar
+# code where vectors would be mostly masked tails) on one thread (at B = 1 the OpenMP barrier between
+# fused loops costs more than the loops). Measured in benchmarks/closed_loop_throughput.py.
+INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
+SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp_wrapper": True}
+SMALL_BATCH = 256
+
+
+def compile_step(fn: F, batch_size: int) -> F:
+    """``fn`` compiled for the fast path (compiled on its first call; one graph per batch size and dtype)."""
+    options = SMALL_BATCH_OPTIONS if batch_size < SMALL_BATCH else INDUCTOR_OPTIONS
+    return torch.compile(fn, dynamic=False, options=options)
+
+
+def steady_loop(enabled: bool = True):
+    """Context for the time loop of one run of a compiled step, entered after its first (compiling) call: dynamo
+    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1), and raises
+    instead of recompiling.
+
+    Safe here because within one run nothing the compiled period reads changes type or value between periods:
+    shapes, dtypes, configuration floats, the approximator and fault switches are fixed when the run is built,
+    and the tensors it reads (state, weights, filter states, fault tensors) are passed in afresh at every call.
+    The first call compiles with the full guards, and a second run builds new objects and new guards.
+    """
+    return torch.compiler.set_stance("default", skip_guard_eval_unsafe=enabled)
+
+
+def small_sum(t: Tensor, dim: int, keepdim: bool = False) -> Tensor:
+    """``t.sum(dim)`` for a short dimension (a few to a few dozen entries); under ``torch.compile``
+    written out as elementwise additions, so that it fuses into the surrounding kernel."""
+    if not torch.compiler.is_compiling():
+        return t.sum(dim, keepdim=keepdim)
+    out = functools.reduce(operator.add, t.unbind(dim))
+    return out.unsqueeze(dim) if keepdim else out
