@@ -3,12 +3,14 @@
     python benchmarks/closed_loop_throughput.py [--batches 1 16 256 4096 16384] [--compile] [--out FILE]
 
 One env-step = one 2 ms controller period (plant RK4 + actuators + three-loop controller with MLP
-approximators + adaptation) for one environment. Measured in one run so that ratios hold on a noisy
-machine: (a) the NumPy per-environment loop of ``numpy_baseline.py`` run sequentially, (b) the
-package's eager path and, with ``--compile``, its ``torch.compile`` path (plant step and controller
-step compiled, the controller's filter and weight updates included). Also: the cost split (plant, controller, adaptation, logging) and the
-peak resident memory per environment without trajectory logging, each batch size in a fresh process.
-Prints a table and writes JSON.
+approximators + adaptation + streaming metrics + envelope check: a ``ControllerPeriod``, as
+``simulate`` runs it without trajectory logging) for one environment. Measured in one run so that
+ratios hold on a noisy machine: (a) the NumPy per-environment loop of ``numpy_baseline.py`` run
+sequentially, at the start and at the end of the run (ratios use the mean), (b) the package's eager
+path and, with ``--compile``, its fast path (the whole period as one compiled graph,
+``hsuav_torch.fast_path``). Also: the cost split on the eager path (plant, controller, adaptation,
+logging) and the peak resident memory per environment without trajectory logging, each batch size in
+a fresh process. Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     ctrl.reset(x0, u0)
     names, table = command_table(scenario, tr, [0.0], x0)
     metrics = StreamingMetrics(("alpha", "beta", "mu", "V"), batch, x0.device)
-    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u0)
+    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u0, telemetry=False)  # no logging
     run = compile_step(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
@@ -103,8 +105,10 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
 
         split = {}
         if not compiled:
-            s, x, u, cmd = out["s"], out["x"], out["u_meas"], out["cmd"]
-            split["plant"] = timed(lambda: plant.step(s, out["u_cmd"], cfg.sim.dt, warn=False))
+            s = out["s"]
+            c = period.control(s, out["u_meas"], row)
+            x, u, cmd = c["x"], c["u_meas"], c["cmd"]
+            split["plant"] = timed(lambda: plant.step(s, c["u_cmd"], cfg.sim.dt, warn=False))
             split["controller"] = timed(lambda: ctrl.step(x, u, cmd, cfg.controller.dt))
             X = torch.zeros(batch, 3, dtype=dt_, device=device)
             z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
@@ -201,6 +205,15 @@ def main() -> None:
                     print(f"{device:5s} {dtype:8s} B={b:6d} {r['path']:8s} {r['env_steps_per_s']:12.0f} env-steps/s "
                           f"({r['ratio_to_numpy']:8.1f}x numpy)  step {r['step_ms']:8.3f} ms  ({detail})", flush=True)
     memory = [] if a.no_memory else [peak_rss_per_env(b, "float32") for b in a.batches if b >= 256]
+    # The NumPy loop again at the end: on a shared VM the speed drifts during a run; the ratios use the mean.
+    npy_end = measure_numpy(a.numpy_steps)
+    npy["closed_loop_steps_per_s_start_end"] = [npy["closed_loop_steps_per_s"], npy_end["closed_loop_steps_per_s"]]
+    npy["closed_loop_steps_per_s"] = 0.5 * sum(npy["closed_loop_steps_per_s_start_end"])
+    for r in rows:
+        r["ratio_to_numpy"] = r["env_steps_per_s"] / npy["closed_loop_steps_per_s"]
+    print(f"numpy per-environment loop at the end: {npy_end['closed_loop_steps_per_s']:.0f} steps/s; ratios against "
+          f"the mean, {npy['closed_loop_steps_per_s']:.0f} steps/s: " + ", ".join(
+              f"{r['dtype']} B={r['batch']} {r['path']} {r['ratio_to_numpy']:.0f}x" for r in rows))
     for m in memory:
         print(f"memory B={m['batch']}: peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB, "
               f"{m.get('per_env_kb', float('nan')):.2f} kB per environment above idle")

@@ -12,8 +12,10 @@ def tables(data: dict) -> str:
     m, npy = data["machine"], data["numpy"]
     out = [f"Machine: {m.get('cpu_model')} ({m['cpus']} CPUs, torch {m['torch']}, {m['threads']} threads), "
            f"CUDA: {m['cuda'] or 'none'}.", "",
-           f"NumPy per-environment baseline: {npy['closed_loop_steps_per_s']:.0f} closed-loop steps/s "
-           f"(plant RK4 alone: {npy['plant_rk4_steps_per_s']:.0f} steps/s).", "",
+           f"NumPy per-environment baseline: {npy['closed_loop_steps_per_s']:.0f} closed-loop steps/s"
+           + (" (mean of {:.0f} at the start and {:.0f} at the end of the run)".format(*npy["closed_loop_steps_per_s_start_end"])
+              if "closed_loop_steps_per_s_start_end" in npy else "")
+           + f"; plant RK4 alone: {npy['plant_rk4_steps_per_s']:.0f} steps/s.", "",
            "| device | dtype | B | path | env-steps/s | × NumPy | step [ms] | plant [ms] | controller [ms] | adaptation [ms] |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["package"]:

@@ -18,10 +18,20 @@ def _cfg(compile_: bool, duration: float = 0.2, log_dt: float = 0.01) -> Experim
 
 @pytest.mark.slow
 def test_compiled_path_equals_eager_path() -> None:
+    """Both compiled periods (with the telemetry a logged run needs, and without) against the eager loop."""
     eager, fast = H.simulate(_cfg(False)), H.simulate(_cfg(True))
     torch.testing.assert_close(fast.signal("x"), eager.signal("x"), rtol=1e-10, atol=1e-12)
-    for name in ("alpha_rms_deg", "mu_rms_deg", "effort_rms_deg"):
-        torch.testing.assert_close(fast.metrics[name], eager.metrics[name], rtol=1e-8, atol=1e-14)
+    fast_unlogged = H.simulate(_cfg(True, log_dt=0.0))
+    for r in (fast, fast_unlogged):
+        for name in ("alpha_rms_deg", "mu_rms_deg", "effort_rms_deg", "rate_rms_deg_s"):
+            torch.testing.assert_close(r.metrics[name], eager.metrics[name], rtol=1e-8, atol=1e-14)
+
+
+def test_logging_does_not_change_the_run() -> None:
+    """The period without telemetry outputs (no trajectory logging) flies the same loop as the logged one."""
+    logged, unlogged = H.simulate(_cfg(False, 0.1)), H.simulate(_cfg(False, 0.1, 0.0))
+    for name, v in logged.metrics.items():
+        torch.testing.assert_close(unlogged.metrics[name], v, rtol=0, atol=0, equal_nan=True, msg=name)
 
 
 def test_without_logging_only_per_environment_state_is_kept() -> None:
