@@ -39,8 +39,9 @@ def compile_step(fn: F, batch_size: int) -> F:
 
 def steady_loop(enabled: bool = True):
     """Context for the time loop of one run of a compiled step, entered after its first (compiling) call: dynamo
-    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1), and raises
-    instead of recompiling.
+    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1). With a
+    single cache entry no guard runs at all, so a change the guards would have caught goes unnoticed: anything
+    the step reads that may change during a run must be a tensor argument or attribute.
 
     Safe here because within one run nothing the compiled period reads changes type or value between periods:
     shapes, dtypes, configuration floats, the approximator and fault switches are fixed when the run is built,
