@@ -25,6 +25,14 @@ def test_compiled_path_equals_eager_path() -> None:
     for r in (fast, fast_unlogged):
         for name in ("alpha_rms_deg", "mu_rms_deg", "effort_rms_deg", "rate_rms_deg_s"):
             torch.testing.assert_close(r.metrics[name], eager.metrics[name], rtol=1e-8, atol=1e-14)
+    # Another seed in the same process reuses the compiled graph, with its own vehicles and weights.
+    other = [_cfg(c, log_dt=0.0) for c in (False, True)]
+    for cfg in other:
+        cfg.seed = 1
+    other_eager, other_fast = (H.simulate(cfg) for cfg in other)
+    assert not torch.equal(other_eager.metrics["alpha_rms_deg"], eager.metrics["alpha_rms_deg"])
+    torch.testing.assert_close(other_fast.metrics["alpha_rms_deg"], other_eager.metrics["alpha_rms_deg"],
+                               rtol=1e-8, atol=1e-14)
 
 
 def test_logging_does_not_change_the_run() -> None:
