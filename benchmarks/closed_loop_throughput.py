@@ -56,8 +56,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
     from hsuav_torch.fast_path import compile_step, steady_loop
-    from hsuav_torch.sim.closed_loop import ControllerPeriod, as_experiment_config, build, command_table
-    from hsuav_torch.sim.metrics import StreamingMetrics
+    from hsuav_torch.sim.closed_loop import ControllerPeriod, as_experiment_config, build
     from hsuav_torch.sim.result import SignalRecorder
     from hsuav_torch.vehicle.dynamics import STATE_NAMES
 
@@ -66,17 +65,11 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
-    x0 = tr.x.to(device, dt_).expand(batch, 12).contiguous()
-    u0 = tr.u.to(device, dt_).expand(batch, 4).contiguous()
-    s = plant.initial_state(x0, u0)
-    ctrl.reset(x0, u0)
-    names, table = command_table(scenario, tr, [0.0], x0)
-    metrics = StreamingMetrics(("alpha", "beta", "mu", "V"), batch, x0.device)
-    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u0, telemetry=False)  # no logging
+    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, [0.0], telemetry=False)  # no logging
     run = compile_step(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
-        out = period(s, u0, row)  # the first period runs eagerly (it starts the filters), as in simulate
+        out = period(s, period.u_trim, row)  # the first period runs eagerly (it starts the filters), as in simulate
 
         def loop(n: int) -> None:
             nonlocal out

@@ -141,6 +141,21 @@ class ControllerPeriod:
         self.envelope, self.dt, self.dtc = cfg.sim.envelope, cfg.sim.dt, cfg.controller.dt
         self.n_sub = round(self.dtc / self.dt)
 
+    @classmethod
+    def at_trim(cls, cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
+                times: list[float], telemetry: bool = True) -> tuple["ControllerPeriod", Tensor, Tensor]:
+        """(period, initial joint state [B, 17], command table [len(times), n]) for a run of ``scenario`` that starts
+        with every environment at the nominal trim ``tr``; resets the controller there."""
+        B, dev, dtype = cfg.sim.batch_size, plant.vehicle.device, plant.vehicle.dtype
+        x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
+        u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
+        ctrl.reset(x0, u_trim)
+        channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else (
+            "gamma", "chi", "alpha", "beta", "mu", "V")
+        names, table = command_table(scenario, tr, times, x0)
+        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev), cfg, scenario.mode, names, u_trim, telemetry)
+        return period, plant.initial_state(x0, u_trim), table
+
     def control(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
         """The controller's half of the period (no plant step): also what the run's last sample does."""
         x, u_meas = self.plant.split(s)
@@ -187,23 +202,16 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     faults = plant.faults
-    B, dtype, dev = cfg.sim.batch_size, DTYPES[cfg.sim.dtype], vehicle.device
-    dt, dtc = cfg.sim.dt, cfg.controller.dt
-    n_sub = round(dtc / dt)
+    B, dtc = cfg.sim.batch_size, cfg.controller.dt
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
-    x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
-    u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
-    s = plant.initial_state(x0, u_trim)
-    ctrl.reset(x0, u_trim)
-    channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else ("gamma", "chi", "alpha", "beta", "mu", "V")
-    metrics = StreamingMetrics(channels, B, dev)
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
-    names, table = command_table(scenario, tr, [k * dtc for k in range(n_ctrl + 1)], x0)
-    period = ControllerPeriod(plant, ctrl, metrics, cfg, scenario.mode, names, u_trim, telemetry=rec is not None)
+    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, [k * dtc for k in range(n_ctrl + 1)],
+                                                telemetry=rec is not None)
+    metrics = period.metrics
     run_period = compile_step(period, B) if cfg.sim.compile else period
-    u_prev = u_trim.clone()
+    u_prev = period.u_trim.clone()
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
@@ -239,11 +247,11 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
         except KeyboardInterrupt as err:
             interrupted = err
     wall = time.perf_counter() - start
-    info = {"wall_time_s": wall, "env_steps": B * k * n_sub, "controller_steps": k, "t_end_s": k * dtc,
+    info = {"wall_time_s": wall, "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records,
-            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": channels}
+            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": metrics.channels}
     base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
     base.metrics = metrics.per_env()
     base.partial = interrupted is not None or k < n_ctrl

@@ -159,28 +159,26 @@ class _PolySet:
         self.max_exp = max(max(e) for e in self.exps)
         self._cache: dict[tuple, tuple[Tensor, Tensor, Tensor]] = {}
 
+    def differentiated(self, wrt: int | None) -> tuple[list[tuple[int, ...]], list[list[float]]]:
+        """(exponents per monomial, coefficient rows [n_mono][k]) of the polynomials, or of their derivatives in
+        variable number ``wrt``: d/dv prod v_i^e_i = e_v v^(e_v - 1) prod_(i != v) v_i^e_i (a monomial without v
+        gets coefficient 0 and keeps its exponents)."""
+        if wrt is None:
+            return self.exps, self.coef
+        exps = [e[:wrt] + (max(e[wrt] - 1, 0),) + e[wrt + 1:] for e in self.exps]
+        return exps, [[c * e[wrt] for c in row] for e, row in zip(self.exps, self.coef)]
+
     def _tables(self, device: torch.device, dtype: torch.dtype, wrt: int | None) -> tuple[Tensor, Tensor, Tensor]:
         key = (device, dtype, wrt)
         if key not in self._cache:
-            idx = torch.tensor(self.exps, dtype=torch.long)  # [n_mono, n_vars]
-            coef = torch.tensor(self.coef, dtype=torch.float64)
-            if wrt is not None:  # d/dv of prod v_i^e_i = e_v v^(e_v - 1) prod_(i != v) v_i^e_i
-                coef = coef * idx[:, wrt:wrt + 1].to(torch.float64)
-                idx = idx.clone()
-                idx[:, wrt] = (idx[:, wrt] - 1).clamp(min=0)
+            exps_, coef_ = self.differentiated(wrt)
+            idx = torch.tensor(exps_, dtype=torch.long)  # [n_mono, n_vars]
+            coef = torch.tensor(coef_, dtype=torch.float64)
             # Flat gather index into the stacked power table [..., n_vars * (max_exp + 1)].
             flat = idx + torch.arange(self.n_vars).unsqueeze(0) * (self.max_exp + 1)
             exps = torch.arange(self.max_exp + 1, dtype=torch.float64)
             self._cache[key] = (flat.to(device), coef.to(device=device, dtype=dtype), exps.to(device=device, dtype=dtype))
         return self._cache[key]
-
-    def terms(self, wrt: int | None, cols: range) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
-        """Per output in ``cols``: its non-zero (exponents, coefficient) terms, differentiated in ``wrt``.
-
-        Cached; ``torch.compile`` takes the result as a constant (no guard on each of the table's entries,
-        which made the compiled step's guard check cost ~0.2 ms).
-        """
-        return _terms(self.name, wrt, cols.start, cols.stop)
 
     def _written_out(self, variables: tuple[Tensor, ...], wrt: int | None, cols: range) -> list[Tensor]:
         powers = [[torch.ones_like(v), v] for v in variables]
@@ -198,7 +196,7 @@ class _PolySet:
             return mono[e]
 
         return [functools.reduce(torch.add, [c * monomial(e) for e, c in col]) if col else torch.zeros_like(variables[0])
-                for col in self.terms(wrt, cols)]
+                for col in _terms(self.name, wrt, cols.start, cols.stop)]
 
     def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
         """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``)."""
@@ -218,18 +216,13 @@ _TERMS: dict[tuple, tuple] = {}
 
 @torch.compiler.assume_constant_result
 def _terms(name: str, wrt: int | None, start: int, stop: int) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
-    """Non-zero terms of the outputs start..stop-1 of the polynomial set ``name`` (see :meth:`_PolySet.terms`)."""
+    """Per output start..stop-1 of the polynomial set ``name``: its non-zero (exponents, coefficient) terms,
+    differentiated in ``wrt``. Cached; ``torch.compile`` takes the result as a constant, so it does not guard each
+    of the table's entries (which made the compiled step's guard check cost ~0.2 ms)."""
     key = (name, wrt, start, stop)
     if key not in _TERMS:
-        poly, out = _POLYSETS[name], []
-        for j in range(start, stop):
-            col = []
-            for e, row in zip(poly.exps, poly.coef):
-                c = row[j] * (1.0 if wrt is None else e[wrt])
-                if c != 0.0:
-                    col.append((e if wrt is None else e[:wrt] + (e[wrt] - 1,) + e[wrt + 1:], c))
-            out.append(tuple(col))
-        _TERMS[key] = tuple(out)
+        exps, coef = _POLYSETS[name].differentiated(wrt)
+        _TERMS[key] = tuple(tuple((e, row[j]) for e, row in zip(exps, coef) if row[j] != 0.0) for j in range(start, stop))
     return _TERMS[key]
 
 
