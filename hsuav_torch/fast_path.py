@@ -14,20 +14,27 @@ from __future__ import annotations
 
 import functools
 import operator
-from typing import Callable, TypeVar
+from typing import Callable, Iterable, TypeVar
 
 import torch
 from torch import Tensor
 
-__all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum"]
+__all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum",
+           "add_all"]
 
 F = TypeVar("F", bound=Callable)
 
 # Large batches: inductor's vectorisation forced on, over all cores. Small batches: its defaults (scalar
 # code where vectors would be mostly masked tails) on one thread (at B = 1 the OpenMP barrier between
-# fused loops costs more than the loops). Measured in benchmarks/closed_loop_throughput.py.
+# fused loops costs more than the loops), and the per-call cost of the graph's ~250 small buffers cut:
+# the C++ wrapper instead of Python allocating them, one pool allocation instead of one malloc each
+# (memory_planning), cats computed elementwise instead of as ~320 aliasing views of their output
+# (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile), and
+# no second per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them).
+# Measured in benchmarks/closed_loop_throughput.py and docs/performance.md.
 INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
-SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp_wrapper": True}
+SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp_wrapper": True, "memory_planning": True, "force_pointwise_cat": True,
+                       "size_asserts": False}
 SMALL_BATCH = 256
 
 
@@ -39,9 +46,10 @@ def compile_step(fn: F, batch_size: int) -> F:
 
 def steady_loop(enabled: bool = True):
     """Context for the time loop of one run of a compiled step, entered after its first (compiling) call: dynamo
-    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1). With a
-    single cache entry no guard runs at all, so a change the guards would have caught goes unnoticed: anything
-    the step reads that may change during a run must be a tensor argument or attribute.
+    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1). Only the
+    tensor-match guards (shape, strides, dtype and device of each tensor the graph reads) still run, so a change of
+    any other value the guards would have caught goes unnoticed: anything the step reads that may change during a
+    run must be a tensor argument or attribute.
 
     Safe here because within one run nothing the compiled period reads changes type or value between periods:
     shapes, dtypes, configuration floats, the approximator and fault switches are fixed when the run is built,
@@ -56,5 +64,10 @@ def small_sum(t: Tensor, dim: int, keepdim: bool = False) -> Tensor:
     written out as elementwise additions, so that it fuses into the surrounding kernel."""
     if not torch.compiler.is_compiling():
         return t.sum(dim, keepdim=keepdim)
-    out = functools.reduce(operator.add, t.unbind(dim))
+    out = add_all(t.unbind(dim))
     return out.unsqueeze(dim) if keepdim else out
+
+
+def add_all(terms: Iterable[Tensor]) -> Tensor:
+    """The sum of ``terms`` (a non-empty iterable of tensors) as a chain of elementwise additions."""
+    return functools.reduce(operator.add, terms)

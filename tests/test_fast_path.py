@@ -99,6 +99,40 @@ def test_small_sum_written_out_equals_sum(compiling: None) -> None:
         torch.testing.assert_close(small_sum(t, dim, keepdim=True), t.sum(dim, keepdim=True))
 
 
+@pytest.mark.parametrize("activation,modification,normalize", [("sigmoid", "sigma", False), ("tanh", "e", True)])
+def test_mlp_column_formulation_equals_the_batched_one(activation, modification, normalize, monkeypatch) -> None:
+    """N, the robust term and one adaptation step (with frozen environments) entry by entry, as compiled."""
+    from hsuav_torch.approximators import MLP
+
+    g = torch.Generator().manual_seed(4)
+    X, z = torch.randn(6, 4, dtype=torch.float64, generator=g), torch.randn(6, 3, dtype=torch.float64, generator=g)
+    active = torch.tensor([True, False, True, True, False, True])
+    results = []
+    for patched in (False, True):
+        if patched:
+            monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+        net = MLP(4, 3, 6, hidden=5, activation=activation, modification=modification, normalize=normalize, seed=2)
+        net.W.copy_(0.3 * torch.randn(net.W.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))
+        w0 = net.W.clone()
+        n, r = net(X), net.robust(X, z)
+        net.adapt(X, z, 0.002, active)
+        results.append((n, r, net.W.clone(), net.V.clone()))
+    for eager, written in zip(*results):
+        torch.testing.assert_close(written, eager, rtol=1e-13, atol=1e-15)
+    moved = (results[1][2] != w0).flatten(1).any(1)
+    assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
+
+
+def test_mlp_weights_are_stored_batch_last() -> None:
+    """Each weight entry is a contiguous [B] column (what the compiled laws vectorise along)."""
+    from hsuav_torch.approximators import MLP
+
+    net = MLP(4, 3, 7, hidden=5)
+    assert net.W.shape == (7, 5, 3) and net.W.permute(1, 2, 0).is_contiguous()
+    assert net.V.shape == (7, 5, 5) and net.V.permute(1, 2, 0).is_contiguous()
+    assert torch.equal(net.V[3], net.V_init)
+
+
 def test_closed_form_3x3_solve_matches_lapack_and_zeroes_singular_systems() -> None:
     from hsuav_torch.control.dsc import solve3
 
