@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 __all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum",
-           "add_all"]
+           "add_all", "compiling_columns"]
 
 F = TypeVar("F", bound=Callable)
 
@@ -57,6 +57,13 @@ def steady_loop(enabled: bool = True):
     The first call compiles with the full guards, and a second run builds new objects and new guards.
     """
     return torch.compiler.set_stance("default", skip_guard_eval_unsafe=enabled)
+
+
+def compiling_columns(batch_size: int) -> bool:
+    """Whether to trace the per-entry ([B] column) formulations: under ``torch.compile`` at ``SMALL_BATCH`` or more,
+    where a column fills the vector registers. Below it every column is one more few-element buffer of the graph,
+    and buffers are what a small-batch period's time goes into (docs/performance.md)."""
+    return batch_size >= SMALL_BATCH and torch.compiler.is_compiling()
 
 
 def small_sum(t: Tensor, dim: int, keepdim: bool = False) -> Tensor:

@@ -104,14 +104,16 @@ def test_mlp_column_formulation_equals_the_batched_one(activation, modification,
     """N, the robust term and one adaptation step (with frozen environments) entry by entry, as compiled."""
     from hsuav_torch.approximators import MLP
 
-    g = torch.Generator().manual_seed(4)
-    X, z = torch.randn(6, 4, dtype=torch.float64, generator=g), torch.randn(6, 3, dtype=torch.float64, generator=g)
-    active = torch.tensor([True, False, True, True, False, True])
+    from hsuav_torch.fast_path import SMALL_BATCH
+
+    B, g = SMALL_BATCH, torch.Generator().manual_seed(4)  # the columns are traced from SMALL_BATCH environments on
+    X, z = torch.randn(B, 4, dtype=torch.float64, generator=g), torch.randn(B, 3, dtype=torch.float64, generator=g)
+    active = torch.rand(B, generator=g) > 0.3
     results = []
     for patched in (False, True):
         if patched:
             monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
-        net = MLP(4, 3, 6, hidden=5, activation=activation, modification=modification, normalize=normalize, seed=2)
+        net = MLP(4, 3, B, hidden=5, activation=activation, modification=modification, normalize=normalize, seed=2)
         net.W.copy_(0.3 * torch.randn(net.W.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))
         w0 = net.W.clone()
         n, r = net(X), net.robust(X, z)

@@ -6,7 +6,7 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
-from ..fast_path import add_all, small_sum
+from ..fast_path import add_all, compiling_columns, small_sum
 from .base import Approximator
 
 __all__ = ["MLP", "ACTIVATIONS"]
@@ -70,14 +70,14 @@ class MLP(Approximator):
         return xb, a, S, dS
 
     def forward(self, X: Tensor) -> Tensor:
-        if torch.compiler.is_compiling():
+        if compiling_columns(X.shape[0]):
             return self._forward_columns(X)
         _, _, S, _ = self._hidden(X)
         return small_sum(S.unsqueeze(-1) * self.W, 1)
 
     @torch.no_grad()
     def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        if torch.compiler.is_compiling():
+        if compiling_columns(X.shape[0]):
             return self._adapt_columns(X, z, dt, active)
         xb, a, S, dS = self._hidden(X)
         kw = self._rate_scale(S, dt, self.gamma_w, active)
@@ -91,7 +91,7 @@ class MLP(Approximator):
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        if torch.compiler.is_compiling():
+        if compiling_columns(X.shape[0]):
             return self._robust_columns(X, z)
         xb, a, _, dS = self._hidden(X)
         sw = small_sum((dS.unsqueeze(-1) * self.W).flatten(1).pow(2), 1)  # |S' W|_F^2
@@ -99,7 +99,7 @@ class MLP(Approximator):
         return z * gain.unsqueeze(-1)
 
     # --- the compiled formulation: every vector and weight entry a [B] column -----------------------------
-    # Under torch.compile the laws above are written out entry by entry (the weights' batch-last storage makes each
+    # Under torch.compile (at B >= SMALL_BATCH) the laws above are written out entry by entry (the weights' batch-last storage makes each
     # entry a contiguous [B] column), so that every operation is elementwise along B: inductor then fuses them into
     # a few loops vectorised along B, instead of loops over [B, 8, 3] vectorised along their 3 or 8 entries.
 
