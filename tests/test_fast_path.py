@@ -125,14 +125,19 @@ def test_mlp_column_formulation_equals_the_batched_one(activation, modification,
     assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
 
 
-def test_mlp_weights_are_stored_batch_last() -> None:
-    """Each weight entry is a contiguous [B] column (what the compiled laws vectorise along)."""
+def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
+    """From SMALL_BATCH environments on, each weight entry is a contiguous [B] column (what the compiled laws
+    vectorise along); below it the weights are contiguous [B, ...] tensors."""
     from hsuav_torch.approximators import MLP
+    from hsuav_torch.fast_path import SMALL_BATCH
 
-    net = MLP(4, 3, 7, hidden=5)
-    assert net.W.shape == (7, 5, 3) and net.W.permute(1, 2, 0).is_contiguous()
-    assert net.V.shape == (7, 5, 5) and net.V.permute(1, 2, 0).is_contiguous()
-    assert torch.equal(net.V[3], net.V_init)
+    large, small = MLP(4, 3, SMALL_BATCH, hidden=5), MLP(4, 3, 7, hidden=5)
+    assert large.W.shape == (SMALL_BATCH, 5, 3) and large.W.permute(1, 2, 0).is_contiguous()
+    assert large.V.shape == (SMALL_BATCH, 5, 5) and large.V.permute(1, 2, 0).is_contiguous()
+    assert small.W.is_contiguous() and small.V.is_contiguous()
+    for net in (large, small):
+        assert torch.equal(net.V[3], net.V_init) and torch.equal(net.W, torch.zeros_like(net.W))
+        assert net.V.untyped_storage().data_ptr() != net.V_init.untyped_storage().data_ptr()
 
 
 def test_closed_form_3x3_solve_matches_lapack_and_zeroes_singular_systems() -> None:

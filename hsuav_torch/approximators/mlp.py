@@ -6,7 +6,7 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
-from ..fast_path import add_all, compiling_columns, small_sum
+from ..fast_path import add_all, batch_last, compiling_columns, small_sum
 from .base import Approximator
 
 __all__ = ["MLP", "ACTIVATIONS"]
@@ -47,10 +47,10 @@ class MLP(Approximator):
         g = torch.Generator().manual_seed(int(seed))
         v0 = (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
         self.register_buffer("V_init", v0.to(device=device, dtype=dtype))
-        # Stored batch-last ([n_in + 1, n_h, B] and [n_h, n_out, B] in memory) behind the [B, ...] shapes: each
-        # weight entry is a contiguous [B] column, which the compiled laws below work on.
-        self.register_buffer("V", self.V_init.unsqueeze(-1).expand(-1, -1, batch_size).clone().permute(2, 0, 1))
-        self.register_buffer("W", torch.zeros(hidden, n_out, batch_size, dtype=dtype, device=device).permute(2, 0, 1))
+        # Large batches: stored batch-last ([n_in + 1, n_h, B] and [n_h, n_out, B] in memory) behind the [B, ...]
+        # shapes, each weight entry a contiguous [B] column for the compiled laws below.
+        self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1)))
+        self.register_buffer("W", batch_last(torch.zeros(batch_size, hidden, n_out, dtype=dtype, device=device)))
 
     def _gains(self) -> dict[str, float]:
         return {"W": self.gamma_w, "V": self.gamma_v}
@@ -106,7 +106,7 @@ class MLP(Approximator):
     def _hidden_columns(self, X: Tensor) -> tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor]]:
         """Columns [B] of Xb (n_in + 1), a = V^T Xb, S and S' (n_h each)."""
         xb = [*X.unbind(-1), torch.ones_like(X[:, 0])]
-        V = self.V.permute(1, 2, 0)  # [n_in + 1, n_h, B], contiguous
+        V = self.V.permute(1, 2, 0)  # [n_in + 1, n_h, B], contiguous (batch_last)
         a = [add_all(xb[i] * V[i, h] for i in range(len(xb))) for h in range(V.shape[1])]
         if self.activation == "sigmoid":
             S = [torch.sigmoid(y) for y in a]
