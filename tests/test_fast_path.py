@@ -103,7 +103,6 @@ def test_small_sum_written_out_equals_sum(compiling: None) -> None:
 def test_mlp_column_formulation_equals_the_batched_one(activation, modification, normalize, monkeypatch) -> None:
     """N, the robust term and one adaptation step (with frozen environments) entry by entry, as compiled."""
     from hsuav_torch.approximators import MLP
-
     from hsuav_torch.fast_path import SMALL_BATCH
 
     B, g = SMALL_BATCH, torch.Generator().manual_seed(4)  # the columns are traced from SMALL_BATCH environments on
@@ -123,6 +122,32 @@ def test_mlp_column_formulation_equals_the_batched_one(activation, modification,
         torch.testing.assert_close(written, eager, rtol=1e-13, atol=1e-15)
     moved = (results[1][2] != w0).flatten(1).any(1)
     assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
+
+
+def test_compiled_mlp_laws_update_the_batch_last_weights() -> None:
+    """Compiled at SMALL_BATCH environments (the column formulation), N + robust term and the laws write the
+    same weights back into the batch-last buffers as the eager laws, period after period (float64)."""
+    from hsuav_torch.approximators import MLP
+    from hsuav_torch.fast_path import SMALL_BATCH, compile_step
+
+    B, g = SMALL_BATCH, torch.Generator().manual_seed(6)
+    eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
+    active = torch.rand(B, generator=g) > 0.3
+
+    def period(net: MLP, X: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        out = net(X) + net.robust(X, z)
+        net.adapt(X, z, 0.002, active)
+        return out
+
+    compiled = compile_step(lambda X, z: period(fast, X, z), B)
+    with torch.no_grad():
+        for _ in range(3):
+            X = torch.randn(B, 4, dtype=torch.float64, generator=g)
+            z = torch.randn(B, 3, dtype=torch.float64, generator=g)
+            torch.testing.assert_close(compiled(X, z), period(eager, X, z), rtol=1e-12, atol=1e-14)
+            torch.testing.assert_close(fast.W, eager.W, rtol=1e-12, atol=1e-14)
+            torch.testing.assert_close(fast.V, eager.V, rtol=1e-12, atol=1e-14)
+    assert eager.W.abs().amax() > 0 and fast.W.permute(1, 2, 0).is_contiguous()
 
 
 def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:

@@ -99,9 +99,10 @@ class MLP(Approximator):
         return z * gain.unsqueeze(-1)
 
     # --- the compiled formulation: every vector and weight entry a [B] column -----------------------------
-    # Under torch.compile (at B >= SMALL_BATCH) the laws above are written out entry by entry (the weights' batch-last storage makes each
-    # entry a contiguous [B] column), so that every operation is elementwise along B: inductor then fuses them into
-    # a few loops vectorised along B, instead of loops over [B, 8, 3] vectorised along their 3 or 8 entries.
+    # Under torch.compile at B >= SMALL_BATCH the laws above are written out entry by entry (the weights' batch-last
+    # storage makes each entry a contiguous [B] column), so that every operation is elementwise along B: inductor
+    # then fuses them into a few loops vectorised along B, instead of loops over [B, 8, 3] vectorised along their
+    # 3 or 8 entries.
 
     def _hidden_columns(self, X: Tensor) -> tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor]]:
         """Columns [B] of Xb (n_in + 1), a = V^T Xb, S and S' (n_h each)."""
