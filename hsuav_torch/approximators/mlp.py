@@ -61,13 +61,15 @@ class MLP(Approximator):
     def _hidden(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         xb = torch.cat((X, torch.ones_like(X[:, :1])), dim=-1)  # [B, n_in + 1]
         a = small_sum(xb.unsqueeze(-1) * self.V, 1)  # V^T Xb (elementwise products: fusable, no batched GEMM)
+        return (xb, a, *self._activation(a))
+
+    def _activation(self, a: Tensor) -> tuple[Tensor, Tensor]:
+        """(S(a), S'(a)), elementwise."""
         if self.activation == "sigmoid":
             S = torch.sigmoid(a)
-            dS = S * (1.0 - S)
-        else:
-            S = torch.tanh(a)
-            dS = 1.0 - S * S
-        return xb, a, S, dS
+            return S, S * (1.0 - S)
+        S = torch.tanh(a)
+        return S, 1.0 - S * S
 
     def forward(self, X: Tensor) -> Tensor:
         if compiling_columns(X.shape[0]):
@@ -104,17 +106,12 @@ class MLP(Approximator):
     # then fuses them into a few loops vectorised along B, instead of loops over [B, 8, 3] vectorised along their
     # 3 or 8 entries.
 
-    def _hidden_columns(self, X: Tensor) -> tuple[list[Tensor], list[Tensor], list[Tensor], list[Tensor]]:
+    def _hidden_columns(self, X: Tensor) -> tuple[list[Tensor], list[Tensor], tuple[Tensor, ...], tuple[Tensor, ...]]:
         """Columns [B] of Xb (n_in + 1), a = V^T Xb, S and S' (n_h each)."""
         xb = [*X.unbind(-1), torch.ones_like(X[:, 0])]
         V = self.V.permute(1, 2, 0)  # [n_in + 1, n_h, B], contiguous (batch_last)
         a = [add_all(xb[i] * V[i, h] for i in range(len(xb))) for h in range(V.shape[1])]
-        if self.activation == "sigmoid":
-            S = [torch.sigmoid(y) for y in a]
-            dS = [s * (1.0 - s) for s in S]
-        else:
-            S = [torch.tanh(y) for y in a]
-            dS = [1.0 - s * s for s in S]
+        S, dS = zip(*(self._activation(y) for y in a))
         return xb, a, S, dS
 
     def _forward_columns(self, X: Tensor) -> Tensor:

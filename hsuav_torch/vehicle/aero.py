@@ -24,6 +24,8 @@ import re
 import torch
 from torch import Tensor
 
+from ..fast_path import add_all
+
 __all__ = [
     "aero_coefficients", "aero_groups", "control_increments", "damping_derivatives", "cm_rudder", "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
@@ -195,7 +197,7 @@ class _PolySet:
                 mono[e] = functools.reduce(torch.mul, factors) if factors else powers[0][0]
             return mono[e]
 
-        return [functools.reduce(torch.add, [c * monomial(e) for e, c in col]) if col else torch.zeros_like(variables[0])
+        return [add_all(c * monomial(e) for e, c in col) if col else torch.zeros_like(variables[0])
                 for col in _terms(self.name, wrt, cols.start, cols.stop)]
 
     def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
