@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import functools
 import operator
-from typing import Callable, Iterable, TypeVar
+from typing import Callable, Iterable, Sequence, TypeVar
 
 import torch
 from torch import Tensor
 
 __all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum",
-           "add_all", "compiling_columns", "batch_last"]
+           "add_all", "compiling_columns", "batch_last", "columns", "map_columns", "stack_rows", "rows"]
 
 F = TypeVar("F", bound=Callable)
+S = TypeVar("S", Tensor, tuple)
 
 # Large batches: inductor's vectorisation forced on, over all cores. Small batches: its defaults (scalar
 # code where vectors would be mostly masked tails) on one thread (at B = 1 the OpenMP barrier between
@@ -64,6 +65,31 @@ def compiling_columns(batch_size: int) -> bool:
     where a column fills the vector registers. Below it every column is one more few-element buffer of the graph,
     and buffers are what a small-batch period's time goes into (docs/performance.md)."""
     return batch_size >= SMALL_BATCH and torch.compiler.is_compiling()
+
+
+def columns(x: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+    """The n columns [B] of ``x`` [B, n], or ``x`` itself (as a tuple) when it is already a sequence of columns.
+
+    Functions of the plant and the controller take a state either way: eager callers pass tensors, the column
+    formulations (:func:`compiling_columns`) pass the columns, which a compiled graph then never stacks."""
+    return x.unbind(-1) if isinstance(x, Tensor) else tuple(x)
+
+
+def map_columns(fn: Callable[..., Tensor], *states: S) -> S:
+    """``fn`` applied to tensors, or entry by entry to tuples of tensors (states given as their columns)."""
+    if isinstance(states[0], Tensor):
+        return fn(*states)
+    return tuple(fn(*entries) for entries in zip(*states))
+
+
+def rows(m: Tensor) -> tuple[tuple[Tensor, ...], ...]:
+    """The entries [B] of a batch of small matrices ``m`` [B, n, k], row by row: ``rows(m)[i][j] = m[:, i, j]``."""
+    return tuple(r.unbind(-1) for r in m.unbind(-2))
+
+
+def stack_rows(m: Sequence[Sequence[Tensor]]) -> Tensor:
+    """The batch of matrices [B, n, k] whose entries [B] are ``m[i][j]``: the inverse of :func:`rows`."""
+    return torch.stack([torch.stack(tuple(r), -1) for r in m], -2)
 
 
 def batch_last(t: Tensor) -> Tensor:

@@ -1,34 +1,38 @@
 """Fixed-step integrators with zero-order-hold inputs, for a whole batch at once.
 
 Every block uses the callback contract ``f(x, u) -> dx/dt`` with ``x`` [B, n] and ``u`` held
-constant over the step (python-control's ``updfcn`` habit), so the integrator is written once.
+constant over the step (python-control's ``updfcn`` habit), so the integrator is written once. A state
+may also be a tuple of tensors (the columns [B] of a state, :func:`hsuav_torch.fast_path.columns`); the
+update is then applied to each, and ``f`` returns a tuple of the same structure.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, TypeVar
 
 from torch import Tensor
 
 from ..errors import ConfigError
+from ..fast_path import map_columns as _map
 
 __all__ = ["rk4_step", "euler_step", "INTEGRATORS", "get_integrator"]
 
-Derivative = Callable[[Tensor, Tensor], Tensor]
+S = TypeVar("S", Tensor, tuple)
+Derivative = Callable[[S, S], S]
 
 
-def rk4_step(f: Derivative, x: Tensor, u: Tensor, dt: float) -> Tensor:
-    """Classical fourth-order Runge-Kutta step. x: [B, n]; u: [B, m] held; dt: s. Returns x(t + dt)."""
+def rk4_step(f: Derivative, x: S, u: S, dt: float) -> S:
+    """Classical fourth-order Runge-Kutta step. x: [B, n] (or its columns); u: [B, m] held; dt: s. Returns x(t + dt)."""
     k1 = f(x, u)
-    k2 = f(x + (0.5 * dt) * k1, u)
-    k3 = f(x + (0.5 * dt) * k2, u)
-    k4 = f(x + dt * k3, u)
-    return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    k2 = f(_map(lambda x, k: x + (0.5 * dt) * k, x, k1), u)
+    k3 = f(_map(lambda x, k: x + (0.5 * dt) * k, x, k2), u)
+    k4 = f(_map(lambda x, k: x + dt * k, x, k3), u)
+    return _map(lambda x, k1, k2, k3, k4: x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), x, k1, k2, k3, k4)
 
 
-def euler_step(f: Derivative, x: Tensor, u: Tensor, dt: float) -> Tensor:
-    """Explicit Euler step (for integrator ablations). x: [B, n]; u: [B, m] held; dt: s."""
-    return x + dt * f(x, u)
+def euler_step(f: Derivative, x: S, u: S, dt: float) -> S:
+    """Explicit Euler step (for integrator ablations). x: [B, n] (or its columns); u: [B, m] held; dt: s."""
+    return _map(lambda x, k: x + dt * k, x, f(x, u))
 
 
 INTEGRATORS: dict[str, Callable[[Derivative, Tensor, Tensor, float], Tensor]] = {

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import torch
 from torch import Tensor
 
+from ..fast_path import columns, compiling_columns
 from ..vehicle.actuators import ActuatorParams, Actuators
 from ..vehicle.dynamics import WingedCone, unmix_elevons
 from .faults import Faults
@@ -42,15 +45,21 @@ class ActuatedPlant:
 
     def derivatives(self, s: Tensor, uc: Tensor) -> Tensor:
         """ds/dt [B, 17] for actuator commands ``uc`` [B, 4] = [de, da, dr (rad), phi] held."""
-        x, u = self.split(s)
-        dxa = self.actuators.derivatives(s[:, 12:], uc)
+        return torch.stack(self.derivative_columns(s, uc), dim=-1)
+
+    def derivative_columns(self, s: Tensor | Sequence[Tensor], uc: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+        """:meth:`derivatives` as its 17 columns [B]; s [B, 17] and uc [B, 4] as tensors or as their columns."""
+        s = columns(s)
+        x, xa = s[:12], s[12:]
+        u = self.actuators.output_columns(xa)
+        dxa = self.actuators.derivative_columns(xa, uc)
         f = self.faults
         if f is not None and f.any:
-            surf = f.effective_surfaces(s[:, 12:15])
-            u = torch.stack((*unmix_elevons(surf[:, 0], surf[:, 1]), surf[:, 2], u[:, 3]), -1)
+            surf = f.effective_surfaces(torch.stack(xa[:3], -1)).unbind(-1)
+            u = (*unmix_elevons(surf[0], surf[1]), surf[2], u[3])
             if f.stuck_index is not None:
-                dxa = torch.cat((dxa[:, :3].masked_fill(f.stuck, 0.0), dxa[:, 3:]), -1)
-        return torch.cat((self.vehicle.derivatives(x, u), dxa), dim=-1)
+                dxa = (*torch.stack(dxa[:3], -1).masked_fill(f.stuck, 0.0).unbind(-1), *dxa[3:])
+        return (*self.vehicle.derivative_columns(x, u), *dxa)
 
     def hold_stuck(self, s: Tensor) -> Tensor:
         """The joint state with stuck surfaces at their stuck positions (after ``Faults.update``)."""
@@ -61,7 +70,15 @@ class ActuatedPlant:
 
     def advance(self, s: Tensor, uc: Tensor, dt: float) -> tuple[Tensor, Tensor]:
         """(joint state after ``dt`` (s) with commands ``uc`` held, bool [B] of environments whose state or input
-        at the start was outside the fits' validity range). No side effects: what the fast path compiles."""
+        at the start was outside the fits' validity range). No side effects: what the fast path compiles.
+
+        Compiled at ``SMALL_BATCH`` environments or more (:func:`~hsuav_torch.fast_path.compiling_columns`) the
+        integrator runs over the 17 state columns [B], so that the stages never stack the state: each stage is
+        then elementwise over B, with no [B, 17] buffer read back with stride 17."""
+        if compiling_columns(s.shape[0]):
+            cols, u = s.unbind(-1), uc.unbind(-1)
+            s_next = torch.stack(self._integrate(self.derivative_columns, cols, u, dt), dim=-1)
+            return s_next, self.vehicle.outside_fit_range(cols[:12], self.actuators.output_columns(cols[12:]))
         return self._integrate(self.derivatives, s, uc, dt), self.vehicle.outside_fit_range(*self.split(s))
 
     def step(self, s: Tensor, uc: Tensor, dt: float, warn: bool = True) -> Tensor:

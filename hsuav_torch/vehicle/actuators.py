@@ -8,22 +8,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import torch
 from torch import Tensor
 
 from ..errors import ConfigError
+from ..fast_path import columns
 from .dynamics import mix_elevons, unmix_elevons
 from .presets import VehicleParams
 
 __all__ = ["ActuatorParams", "Actuators", "surfaces_beyond"]
 
 
-def surfaces_beyond(uc: Tensor, limit: float, tol: float = 0.0) -> Tensor:
-    """Bool [B, 3]: physical surfaces (left, right elevon, rudder) that commands [de, da, dr, ...] [B, >= 3]
-    put beyond ``limit`` + ``tol`` (rad)."""
-    d_left, d_right = mix_elevons(uc[:, 0], uc[:, 1])
-    return torch.stack((d_left, d_right, uc[:, 2]), dim=-1).abs() > limit + tol
+def surfaces_beyond(uc: Tensor | Sequence[Tensor], limit: float, tol: float = 0.0) -> Tensor:
+    """Bool [B, 3]: physical surfaces (left, right elevon, rudder) that commands [de, da, dr, ...] [B, >= 3] (or their
+    columns) put beyond ``limit`` + ``tol`` (rad)."""
+    uc = columns(uc)
+    d_left, d_right = mix_elevons(uc[0], uc[1])
+    return torch.stack((d_left, d_right, uc[2]), dim=-1).abs() > limit + tol
 
 
 @dataclass(frozen=True)
@@ -83,20 +86,29 @@ class Actuators:
 
     def output(self, xa: Tensor) -> Tensor:
         """Plant input [B, 4] from the actuator state [B, 5]."""
-        de, da = unmix_elevons(xa[:, 0], xa[:, 1])
-        phi = xa[:, 3].clamp(self.vehicle.throttle_min, self.vehicle.throttle_max)
-        return torch.stack((de, da, xa[:, 2], phi), dim=-1)
+        return torch.stack(self.output_columns(xa), dim=-1)
+
+    def output_columns(self, xa: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+        """:meth:`output` as its 4 columns [B]; ``xa`` as a tensor [B, 5] or its columns."""
+        xa = columns(xa)
+        de, da = unmix_elevons(xa[0], xa[1])
+        return de, da, xa[2], xa[3].clamp(self.vehicle.throttle_min, self.vehicle.throttle_max)
 
     def derivatives(self, xa: Tensor, uc: Tensor) -> Tensor:
         """d xa/dt [B, 5] for commands ``uc`` [B, 4] held over the step."""
-        d_left, d_right = mix_elevons(uc[:, 0], uc[:, 1])
-        cmd = torch.stack((d_left, d_right, uc[:, 2]), dim=-1).clamp(-self.max_deflection, self.max_deflection)
-        rates = ((cmd - xa[:, :3]) / self.params.tau).clamp(-self.max_rate, self.max_rate)
+        return torch.stack(self.derivative_columns(xa, uc), dim=-1)
+
+    def derivative_columns(self, xa: Tensor | Sequence[Tensor], uc: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+        """:meth:`derivatives` as its 5 columns [B]; xa [B, 5] and uc [B, 4] as tensors or as their columns."""
+        xa, uc = columns(xa), columns(uc)
+        dmax, tau, rmax = self.max_deflection, self.params.tau, self.max_rate
+        cmd = (*mix_elevons(uc[0], uc[1]), uc[2])
+        rates = tuple(((c.clamp(-dmax, dmax) - d) / tau).clamp(-rmax, rmax) for c, d in zip(cmd, xa[:3]))
         v = self.vehicle
-        phi_cmd = uc[:, 3].clamp(v.throttle_min, v.throttle_max)
+        phi_cmd = uc[3].clamp(v.throttle_min, v.throttle_max)
         w = v.engine_omega
-        phi_ddot = w * w * (phi_cmd - xa[:, 3]) - 2.0 * v.engine_zeta * w * xa[:, 4]
-        return torch.cat((rates, xa[:, 4:5], phi_ddot.unsqueeze(-1)), dim=-1)
+        phi_ddot = w * w * (phi_cmd - xa[3]) - 2.0 * v.engine_zeta * w * xa[4]
+        return (*rates, xa[4], phi_ddot)
 
     def saturated(self, uc: Tensor, tol: float = 1e-9) -> Tensor:
         """Bool [B, 3]: surface commands ``uc`` [B, >= 3] beyond the position limit (left, right elevon, rudder)."""

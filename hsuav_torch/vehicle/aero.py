@@ -27,7 +27,7 @@ from torch import Tensor
 from ..fast_path import add_all
 
 __all__ = [
-    "aero_coefficients", "aero_groups", "control_increments", "damping_derivatives", "cm_rudder", "evaluate_fits",
+    "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives", "cm_rudder", "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
 ]
 
@@ -146,18 +146,18 @@ def _parse(text: str) -> dict[tuple[int, int, int], float]:
 class _PolySet:
     """Polynomials in n variables, evaluated together.
 
-    ``columns`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output. Eager
+    ``polynomials`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output. Eager
     code evaluates them as (monomials [..., n_mono]) @ (coefficients [n_mono, k]): a few large ops.
     Under ``torch.compile`` they are written out term by term over the non-zero coefficients only
     (262 of the 44 x 18 of the fits), elementwise ops that the compiler fuses into the step's kernel
     instead of materialising the [..., n_mono, n_vars] gather. Both give the same values to rounding.
     """
 
-    def __init__(self, name: str, columns: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
-        self.name, self.n_vars, self.n_out = name, n_vars, len(columns)
+    def __init__(self, name: str, polynomials: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
+        self.name, self.n_vars, self.n_out = name, n_vars, len(polynomials)
         _POLYSETS[name] = self
-        self.exps = sorted({e for col in columns for e in col})
-        self.coef = [[col.get(e, 0.0) for col in columns] for e in self.exps]
+        self.exps = sorted({e for poly in polynomials for e in poly})
+        self.coef = [[poly.get(e, 0.0) for poly in polynomials] for e in self.exps]
         self.max_exp = max(max(e) for e in self.exps)
         self._cache: dict[tuple, tuple[Tensor, Tensor, Tensor]] = {}
 
@@ -200,11 +200,20 @@ class _PolySet:
         return [add_all(c * monomial(e) for e, c in col) if col else torch.zeros_like(variables[0])
                 for col in _terms(self.name, wrt, cols.start, cols.stop)]
 
-    def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
-        """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``)."""
+    def columns(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> list[Tensor]:
+        """Values of the polynomials ``cols`` (or their derivatives in variable number ``wrt``), one tensor each, in
+        the broadcast shape of ``variables``. Under ``torch.compile`` they stay separate tensors, so that a consumer
+        reads each where it is computed instead of from a stacked buffer."""
         variables = torch.broadcast_tensors(*variables)
         if torch.compiler.is_compiling():
-            return torch.stack(self._written_out(variables, wrt, range(self.n_out)[cols]), dim=-1)
+            return self._written_out(variables, wrt, range(self.n_out)[cols])
+        return list(self(*variables, wrt=wrt, cols=cols).unbind(-1))
+
+    def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
+        """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``)."""
+        if torch.compiler.is_compiling():
+            return torch.stack(self.columns(*variables, wrt=wrt, cols=cols), dim=-1)
+        variables = torch.broadcast_tensors(*variables)
         flat, coef, exps = self._tables(variables[0].device, variables[0].dtype, wrt)
         v = torch.stack(variables, dim=-1)  # [..., n_vars]
         powers = torch.pow(v.unsqueeze(-1), exps).flatten(-2)  # [..., n_vars * (max_exp + 1)]
@@ -271,8 +280,7 @@ def evaluate_fits(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Ten
     Clp, Cma, Cmq, Cnb, Cnp, Cnr, the summed control increments ``<C>_control`` for C in CL..Cn, and
     ``Cm_rudder_at_zero``. ``wrt`` in {"a", "d_left", "d_right", "d_rudder"} gives derivatives per deg."""
     slot = {None: None, "a": 0, "d_left": 2, "d_right": 3, "d_rudder": 4}[wrt]
-    v = _FITS(a, M, dl, dr_elevon, drud, wrt=slot)
-    return {n: v[..., i] for i, n in enumerate(_NAMES)}
+    return dict(zip(_NAMES, _FITS.columns(a, M, dl, dr_elevon, drud, wrt=slot)))
 
 
 def control_increments(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor,
@@ -291,11 +299,16 @@ def control_increments(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud
     dimension of 3 (left elevon, right elevon, rudder).
     """
     if wrt == "d":
-        parts = [_FITS(a, M, dl, dr_elevon, drud, wrt=slot, cols=_CONTROL) for slot in (2, 3, 4)]
-        stacked = torch.stack(parts, dim=-1)  # [..., 6, 3]
-        return {n: stacked[..., i, :] for i, n in enumerate(COEFFS)}
-    v = _FITS(a, M, dl, dr_elevon, drud, wrt=0 if wrt == "a" else None, cols=_CONTROL)
-    return {n: v[..., i] for i, n in enumerate(COEFFS)}
+        return {n: torch.stack(d, dim=-1) for n, d in control_derivative_columns(a, M, dl, dr_elevon, drud).items()}
+    return dict(zip(COEFFS, _FITS.columns(a, M, dl, dr_elevon, drud, wrt=0 if wrt == "a" else None, cols=_CONTROL)))
+
+
+def control_derivative_columns(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor
+                               ) -> dict[str, tuple[Tensor, Tensor, Tensor]]:
+    """``control_increments(..., wrt="d")`` as columns: per coefficient CL..Cn, the derivatives per deg of
+    deflection of the left elevon, the right elevon and the rudder, each shaped like ``a``."""
+    parts = [_FITS.columns(a, M, dl, dr_elevon, drud, wrt=slot, cols=_CONTROL) for slot in (2, 3, 4)]
+    return dict(zip(COEFFS, zip(*parts)))
 
 
 def cm_rudder(a: Tensor, M: Tensor, d: Tensor) -> Tensor:

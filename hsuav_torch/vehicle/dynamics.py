@@ -5,11 +5,13 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Sequence
 
 import torch
 from torch import Tensor
 
 from ..errors import ConfigError
+from ..fast_path import columns, stack_rows
 from . import aero as _aero
 from .atmosphere import G0, atmosphere
 from .presets import VehicleParams, get_preset
@@ -162,20 +164,22 @@ class WingedCone:
         return torch.zeros(self.batch_size, self.n_state, device=self.device, dtype=self.dtype)
 
     # --- aerodynamics -----------------------------------------------------------------------------
-    def coefficients(self, x: Tensor, u: Tensor, mach: Tensor) -> dict[str, Tensor]:
+    def coefficients(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor], mach: Tensor
+                     ) -> dict[str, Tensor]:
         """Total aerodynamic coefficients with rate damping, corrections and uncertainty multipliers.
 
         Parameters
         ----------
-        x : Tensor [B, 12], state.  u : Tensor [B, 4], inputs.  mach : Tensor [B].
+        x : Tensor [B, 12] or its 12 columns [B], state.  u : Tensor [B, 4] or its columns, inputs.
+        mach : Tensor [B].
 
         Returns
         -------
         dict of Tensor [B]: CL, CD, CY, Cl, Cm, Cn (about the mrc).
         """
-        alpha, beta, V, p, q, r = x[:, 6], x[:, 7], x[:, 3], x[:, 9], x[:, 10], x[:, 11]
-        a, m, d, _, _ = self._fit_arguments(alpha, mach, u)
-        dl, dre, drud = d.unbind(-1)
+        x = columns(x)
+        alpha, beta, V, p, q, r = x[6], x[7], x[3], x[9], x[10], x[11]
+        a, m, (dl, dre, drud), _, _ = self._fit_arguments(alpha, mach, u)
         corr = self.aero_corrections
         g = _aero.aero_groups(a, m, beta, dl, dre, drud)
         if corr.remove_deflection_offsets:
@@ -197,12 +201,12 @@ class WingedCone:
         out["Cn"] = out["Cn"] + k["Cn_damping"] * (damp["Cnp"] * pb + damp["Cnr"] * rb)
         return out
 
-    def forces_moments(self, x: Tensor, u: Tensor) -> dict[str, Tensor]:
+    def forces_moments(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> dict[str, Tensor]:
         """Forces and moments about the c.g.
 
         Parameters
         ----------
-        x : Tensor [B, 12].  u : Tensor [B, 4].
+        x : Tensor [B, 12] or its 12 columns [B].  u : Tensor [B, 4] or its 4 columns [B].
 
         Returns
         -------
@@ -211,45 +215,49 @@ class WingedCone:
             pitch, yaw moments about the c.g.), ``qbar`` (Pa), ``mach``, ``density`` (kg/m^3) and the
             coefficients ``CL, CD, CY, Cl, Cm, Cn``.
         """
-        atm = atmosphere(x[:, 0], check=False)
-        V, alpha = x[:, 3], x[:, 6]
+        x, u = columns(x), columns(u)
+        atm = atmosphere(x[0], check=False)
+        V, alpha = x[3], x[6]
         qbar = 0.5 * atm["density"] * V * V
         mach = V / atm["speed_of_sound"]
         c = self.coefficients(x, u, mach)
         qs = qbar * self.s_ref
         lift, drag, side = qs * c["CL"], qs * c["CD"], qs * c["CY"]
-        thrust = qs * thrust_coefficient(u[:, 3]) * self.multipliers["thrust"]
+        thrust = qs * thrust_coefficient(u[3]) * self.multipliers["thrust"]
         roll = qs * self.span * c["Cl"]
         pitch = qs * self.chord * c["Cm"] + self.x_cg * (lift * torch.cos(alpha) + drag * torch.sin(alpha))
         yaw = qs * self.span * c["Cn"] + self.x_cg * side
         return {"L": lift, "D": drag, "C": side, "T": thrust, "l": roll, "m": pitch, "n": yaw,
                 "qbar": qbar, "mach": mach, "density": atm["density"], **c}
 
-    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor) -> tuple[Tensor, ...]:
-        """Fit arguments (deg, Mach) and the masks [B] of those inside the clip range (all True unclipped)."""
-        d_left, d_right = mix_elevons(u[:, 0], u[:, 1])
+    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]
+                       ) -> tuple[Tensor, Tensor, tuple[Tensor, ...], Tensor, tuple[Tensor, ...]]:
+        """Fit arguments: alpha (deg), Mach, the deflections (left, right elevon, rudder; deg) [B] each, and the masks
+        [B] of the alpha and of each deflection inside the clip range (all True unclipped)."""
+        u = columns(u)
         a, m = alpha * RAD2DEG, mach
-        d = torch.stack((d_left, d_right, u[:, 2]), dim=-1) * RAD2DEG  # [B, 3]
+        d = tuple(v * RAD2DEG for v in (*mix_elevons(u[0], u[1]), u[2]))
         a_in = torch.ones_like(a, dtype=torch.bool)
-        d_in = torch.ones_like(d, dtype=torch.bool)
+        d_in = (a_in,) * 3
         if self.aero_corrections.clip:
-            lo, hi = _aero.ALPHA_RANGE_DEG
+            lo, hi, dmax = *_aero.ALPHA_RANGE_DEG, _aero.DELTA_MAX_DEG
             a_in = (a >= lo) & (a <= hi)
-            d_in = d.abs() <= _aero.DELTA_MAX_DEG
+            d_in = tuple(v.abs() <= dmax for v in d)
             a, m = a.clamp(lo, hi), m.clamp(*_aero.MACH_RANGE)
-            d = d.clamp(-_aero.DELTA_MAX_DEG, _aero.DELTA_MAX_DEG)
+            d = tuple(v.clamp(-dmax, dmax) for v in d)
         return a, m, d, a_in, d_in
 
-    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
-        """C_L and dC_L/dalpha (per rad) at angle of attack ``alpha`` [B] (rad), Mach [B] and deflections u [B, 4].
+    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]) -> tuple[Tensor, Tensor]:
+        """C_L and dC_L/dalpha (per rad) at angle of attack ``alpha`` [B] (rad), Mach [B] and deflections u [B, 4]
+        (or its columns).
 
         Includes the elevon lift at the given deflections, the corrections and the uncertainty multipliers;
         used by the flight-path inversion of the controller (Newton on alpha).
         """
         a, m, d, a_in, _ = self._fit_arguments(alpha, mach, u)
         k = self.multipliers
-        f = _aero.evaluate_fits(a, m, d[:, 0], d[:, 1], d[:, 2])
-        f_da = _aero.evaluate_fits(a, m, d[:, 0], d[:, 1], d[:, 2], wrt="a")
+        f = _aero.evaluate_fits(a, m, *d)
+        f_da = _aero.evaluate_fits(a, m, *d, wrt="a")
         basic, basic_da, ctrl, ctrl_da = f["CLa"], f_da["CLa"], f["CL_control"], f_da["CL_control"]
         if self.aero_corrections.remove_deflection_offsets:
             z = torch.zeros_like(a)
@@ -259,31 +267,37 @@ class WingedCone:
         dcl = (k["CL_basic"] * basic_da + k["CL_control"] * ctrl_da) * RAD2DEG * a_in.to(a.dtype)
         return cl, dcl
 
-    def control_effectiveness(self, x: Tensor, u: Tensor) -> Tensor:
-        """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4].
+    def control_effectiveness(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+        """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4]
+        (either also as its columns); the stacked :meth:`control_effectiveness_rows`."""
+        return stack_rows(self.control_effectiveness_rows(x, u))
+
+    def control_effectiveness_rows(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]
+                                   ) -> tuple[tuple[Tensor, ...], ...]:
+        """b2 as its entries [B], row by row (rows p_dot, q_dot, r_dot; columns delta_e, delta_a, delta_r).
 
         Analytic, from the derivative tables of the fits, with the x_cg transfer terms (DESIGN.md s. 1):
         pitch row qbar S [cbar dCm + x_cg (dCL cos alpha + dCD sin alpha)]/Iy, yaw row qbar S [b dCn + x_cg dCY]/Iz.
         A surface clipped at the fits' range has zero effectiveness, as in the plant.
         """
-        atm = atmosphere(x[:, 0], check=False)
-        V, alpha = x[:, 3], x[:, 6]
+        x = columns(x)
+        atm = atmosphere(x[0], check=False)
+        V, alpha = x[3], x[6]
         qs = 0.5 * atm["density"] * V * V * self.s_ref
         a, m, d, _, d_in = self._fit_arguments(alpha, V / atm["speed_of_sound"], u)
-        der = _aero.control_increments(a, m, d[:, 0], d[:, 1], d[:, 2], wrt="d")  # per deg of L, R, rudder
-        scale = d_in.to(x.dtype) * RAD2DEG  # per rad, zero where clipped
+        der = _aero.control_derivative_columns(a, m, *d)  # per deg of L, R, rudder
+        scale = [inside.to(V.dtype) * RAD2DEG for inside in d_in]  # per rad, zero where clipped
         k = self.multipliers
         dc = {}
         for n in _COEFFS:  # per (de, da, dr): d/d de = d/dL + d/dR, d/d da = d/dL - d/dR (mix_elevons)
-            per_surface = k[f"{n}_control"].unsqueeze(-1) * der[n] * scale  # [B, 3] per (L, R, rudder)
-            left, right, rudder = per_surface.unbind(-1)
-            dc[n] = torch.stack((left + right, left - right, rudder), -1)
-        ca, sa = torch.cos(alpha).unsqueeze(-1), torch.sin(alpha).unsqueeze(-1)
-        qs_, xcg = qs.unsqueeze(-1), self.x_cg.unsqueeze(-1)
-        roll = qs_ * self.span * dc["Cl"] / self.ixx.unsqueeze(-1)
-        pitch = qs_ * (self.chord * dc["Cm"] + xcg * (dc["CL"] * ca + dc["CD"] * sa)) / self.iyy.unsqueeze(-1)
-        yaw = qs_ * (self.span * dc["Cn"] + xcg * dc["CY"]) / self.izz.unsqueeze(-1)
-        return torch.stack((roll, pitch, yaw), dim=-2)
+            left, right, rudder = (k[f"{n}_control"] * dn * sc for dn, sc in zip(der[n], scale))
+            dc[n] = (left + right, left - right, rudder)
+        ca, sa, xcg = torch.cos(alpha), torch.sin(alpha), self.x_cg
+        roll = tuple(qs * self.span * c / self.ixx for c in dc["Cl"])
+        pitch = tuple(qs * (self.chord * cm + xcg * (cl * ca + cd * sa)) / self.iyy
+                      for cm, cl, cd in zip(dc["Cm"], dc["CL"], dc["CD"]))
+        yaw = tuple(qs * (self.span * cn + xcg * cy) / self.izz for cn, cy in zip(dc["Cn"], dc["CY"]))
+        return roll, pitch, yaw
 
     # --- dynamics ---------------------------------------------------------------------------------
     def derivatives(self, x: Tensor, u: Tensor) -> Tensor:
@@ -297,13 +311,17 @@ class WingedCone:
         -------
         Tensor [B, 12]: dx/dt (m/s, m/s^2, rad/s, rad/s^2).
         """
-        fm = self.forces_moments(x, u)
-        return self.derivatives_from_forces(x, fm)
+        return torch.stack(self.derivative_columns(x, u), dim=-1)
 
-    def derivatives_from_forces(self, x: Tensor, fm: dict[str, Tensor]) -> Tensor:
-        """dx/dt [B, 12] from the state and the forces and moments of :meth:`forces_moments`."""
-        V, gam, chi, alpha, beta, mu = x[:, 3], x[:, 4], x[:, 5], x[:, 6], x[:, 7], x[:, 8]
-        p, q, r = x[:, 9], x[:, 10], x[:, 11]
+    def derivative_columns(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+        """:meth:`derivatives` as its 12 columns [B]; x, u as tensors or as their columns."""
+        return self.derivatives_from_forces(x, self.forces_moments(x, u))
+
+    def derivatives_from_forces(self, x: Tensor | Sequence[Tensor], fm: dict[str, Tensor]) -> tuple[Tensor, ...]:
+        """The 12 columns [B] of dx/dt from the state [B, 12] (or its columns) and the forces and moments of
+        :meth:`forces_moments`."""
+        x = columns(x)
+        V, gam, chi, alpha, beta, mu, p, q, r = x[3:]
         m, g = self.mass, self.gravity
         sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
         sg, cg, sm, cm = torch.sin(gam), torch.cos(gam), torch.sin(mu), torch.cos(mu)
@@ -328,18 +346,19 @@ class WingedCone:
         p_dot = ((self.iyy - self.izz) * q * r + roll) / self.ixx
         q_dot = ((self.izz - self.ixx) * p * r + pitch) / self.iyy
         r_dot = ((self.ixx - self.iyy) * p * q + yaw) / self.izz
-        return torch.stack((h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot,
-                            mu_dot, p_dot, q_dot, r_dot), dim=-1)
+        return h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot, mu_dot, p_dot, q_dot, r_dot
 
     # --- validity of the fits ---------------------------------------------------------------------
-    def outside_fit_range(self, x: Tensor, u: Tensor) -> Tensor:
-        """Bool [B]: alpha outside [-1, 12] deg, any surface beyond 20 deg, or Mach outside [4, 24]."""
+    def outside_fit_range(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+        """Bool [B]: alpha outside [-1, 12] deg, any surface beyond 20 deg, or Mach outside [4, 24]; x [B, 12] and
+        u [B, 4] as tensors or as their columns."""
+        x, u = columns(x), columns(u)
         lo, hi = (math.radians(v) for v in _aero.ALPHA_RANGE_DEG)
         dmax = math.radians(_aero.DELTA_MAX_DEG)
-        mach = x[:, 3] / atmosphere(x[:, 0], check=False)["speed_of_sound"]
-        d_left, d_right = mix_elevons(u[:, 0], u[:, 1])
-        return ((x[:, 6] < lo) | (x[:, 6] > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
-                | (u[:, 2].abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
+        mach = x[3] / atmosphere(x[0], check=False)["speed_of_sound"]
+        d_left, d_right = mix_elevons(u[0], u[1])
+        return ((x[6] < lo) | (x[6] > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
+                | (u[2].abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
 
     def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
         """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
