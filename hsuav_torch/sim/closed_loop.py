@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
+import operator
 import time
 from typing import Any
 
@@ -103,18 +105,23 @@ def commands_from_row(names: tuple[str, ...], row: Tensor, mode: str, B: int) ->
 
 
 def _divergence(x: Tensor, env: EnvelopeConfig) -> tuple[Tensor, Tensor]:
-    """(diverged [B] bool, index into DIVERGENCE_REASONS [B]) from the envelope checks."""
+    """(diverged [B] bool, index into DIVERGENCE_REASONS [B] of the first failed check, -1 if none) from the envelope
+    checks of the state x [B, 12]. Elementwise over the state's columns (no [B, 6] stack of the checks)."""
     from ..vehicle.atmosphere import atmosphere
 
-    mach = x[:, 3] / atmosphere(x[:, 0].clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
-    checks = (~torch.isfinite(x).all(-1),
-              x[:, 6].abs() > math.radians(env.alpha_max_deg),
-              x[:, 7].abs() > math.radians(env.beta_max_deg),
-              x[:, 9:12].abs().amax(-1) > env.rate_max_rad_s,
+    xc = x.unbind(-1)
+    mach = xc[3] / atmosphere(xc[0].clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
+    checks = (~functools.reduce(operator.and_, (torch.isfinite(c) for c in xc)),
+              xc[6].abs() > math.radians(env.alpha_max_deg),
+              xc[7].abs() > math.radians(env.beta_max_deg),
+              (xc[9].abs() > env.rate_max_rad_s) | (xc[10].abs() > env.rate_max_rad_s)
+              | (xc[11].abs() > env.rate_max_rad_s),
               (mach < env.mach_min) | (mach > env.mach_max),
-              (x[:, 0] < env.altitude_min) | (x[:, 0] > env.altitude_max))
-    stacked = torch.stack(checks, -1)
-    return stacked.any(-1), torch.where(stacked.any(-1), stacked.long().argmax(-1), torch.full_like(x[:, 0], -1).long())
+              (xc[0] < env.altitude_min) | (xc[0] > env.altitude_max))
+    reason = torch.full_like(xc[0], -1, dtype=torch.long)
+    for i in reversed(range(len(checks))):  # the first failed check wins
+        reason = torch.where(checks[i], i, reason)
+    return reason >= 0, reason
 
 
 class ControllerPeriod:
@@ -165,7 +172,8 @@ class ControllerPeriod:
                 "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
         if "z1" in tel:
             errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
-        self.metrics.update(errs, u_meas[:, :3] - self.u_trim[:, :3], (u_meas[:, :3] - u_prev[:, :3]) / self.dtc,
+        um, ut, up = u_meas.unbind(-1), self.u_trim.unbind(-1), u_prev.unbind(-1)
+        self.metrics.update(errs, [um[i] - ut[i] for i in range(3)], [(um[i] - up[i]) / self.dtc for i in range(3)],
                             tel["saturated"])
         return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel}
 

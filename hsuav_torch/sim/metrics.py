@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import math
 
+from typing import Sequence
+
 import torch
 from torch import Tensor
+
+from ..fast_path import add_all, columns
 
 __all__ = ["StreamingMetrics", "batch_stats", "DIVERGENCE_REASONS"]
 
@@ -28,8 +32,8 @@ class StreamingMetrics:
     """RMS and max of tracking errors per channel, control effort and rate, saturation, divergence.
 
     ``update`` is called once per controller period with errors [B] per channel (rad, or m/s for V),
-    surface deflections relative to trim [B, 3] (rad) and their rates [B, 3] (rad/s). Diverged
-    environments stop accumulating at their divergence time.
+    surface deflections relative to trim and their rates (rad, rad/s; [B] per surface, or [B, 3]) and the
+    saturation flags [B]. Diverged environments stop accumulating at their divergence time.
     """
 
     def __init__(self, channels: tuple[str, ...], batch_size: int, device: torch.device) -> None:
@@ -42,14 +46,15 @@ class StreamingMetrics:
         self.divergence_time = torch.full((batch_size,), float("nan"), dtype=torch.float64, device=device)
         self.divergence_reason = torch.full((batch_size,), -1, dtype=torch.long, device=device)
 
-    def update(self, errors: dict[str, Tensor], effort: Tensor, rate: Tensor, saturated: Tensor) -> None:
+    def update(self, errors: dict[str, Tensor], effort: Tensor | Sequence[Tensor], rate: Tensor | Sequence[Tensor],
+               saturated: Tensor) -> None:
         live = (~self.diverged).double()
         for c in self.channels:
             e = errors[c].double().nan_to_num(0.0) * live
             self.sumsq[c] += e * e
             self.maxabs[c] = torch.maximum(self.maxabs[c], e.abs())
-        self.effort_sumsq += effort.double().nan_to_num(0.0).pow(2).sum(-1) * live
-        self.rate_sumsq += rate.double().nan_to_num(0.0).pow(2).sum(-1) * live
+        self.effort_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(effort)) * live
+        self.rate_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(rate)) * live
         self.sat_count += saturated.double() * live
         self.count += live
 
