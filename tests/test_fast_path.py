@@ -125,8 +125,8 @@ def test_mlp_column_formulation_equals_the_batched_one(activation, modification,
 
 
 def test_compiled_mlp_laws_update_the_batch_last_weights() -> None:
-    """Compiled at SMALL_BATCH environments (the column formulation), N + robust term and the laws write the
-    same weights back into the batch-last buffers as the eager laws, period after period (float64)."""
+    """Compiled at SMALL_BATCH environments (the column formulation), N + robust term and the laws leave the same
+    weights as the eager laws, period after period, stored batch-last again (float64)."""
     from hsuav_torch.approximators import MLP
     from hsuav_torch.fast_path import SMALL_BATCH, compile_step
 

@@ -139,5 +139,6 @@ class MLP(Approximator):
         W_new = [[W[h, o] + kw * ((S[h] - dS[h] * a[h]) * zc[o] - lw * W[h, o]) for o in range(n_out)]
                  for h in range(n_h)]
         V_new = [[V[i, h] + kv * (xb[i] * dS[h] * wz[h] - lv * V[i, h]) for h in range(n_h)] for i in range(len(xb))]
-        W.copy_(torch.stack([w for row in W_new for w in row]).view(W.shape))
-        V.copy_(torch.stack([v for row in V_new for v in row]).view(V.shape))
+        # New batch-last tensors (the stack is the graph's output buffer: no copy back into the old weights).
+        self.W = torch.stack([w for row in W_new for w in row]).view(W.shape).permute(2, 0, 1)
+        self.V = torch.stack([v for row in V_new for v in row]).view(V.shape).permute(2, 0, 1)
