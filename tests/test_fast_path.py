@@ -208,3 +208,30 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
         outs.append((s, uc, tel["N3"], ctrl.approx["loop3"].W.clone(), ctrl.approx["loop3"].V.clone()))
     for eager, written in zip(*outs):
         torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)
+
+
+def test_plant_rk4_over_state_columns_equals_the_tensor_step(monkeypatch) -> None:
+    """At SMALL_BATCH environments under compile the plant integrates the 17 state columns; eagerly (compile-time
+    branch forced) it gives the tensor RK4's state and fit-range flags, with a stuck rudder and a weakened elevon."""
+    from hsuav_torch.config import FaultConfig
+    from hsuav_torch.fast_path import SMALL_BATCH
+    from hsuav_torch.sim.faults import Faults
+    from hsuav_torch.sim.plant import ActuatedPlant
+
+    B, g = SMALL_BATCH, torch.Generator().manual_seed(3)
+    tr = H.trim(H.WingedCone())
+    faults = Faults(FaultConfig(onset_time=0.0, effectiveness={"left": 0.6}, stuck_surface="rudder"), B,
+                    torch.float64, torch.device("cpu"), seed=0)
+    vehicle = H.WingedCone(batch_size=B, uncertainty={"aero": 0.2, "mass": 0.1}, seed=4)
+    plant = ActuatedPlant(vehicle, faults=faults)
+    x = tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g)
+    u = tr.u.expand(B, 4) + 0.2 * torch.randn(B, 4, dtype=torch.float64, generator=g)  # some beyond 20 deg
+    s = plant.initial_state(x, u)
+    faults.update(0.0, s[:, 12:15])
+    assert faults.stuck.any() and not faults.stuck.all()
+    uc = u + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g)
+    tensor_step = plant.advance(s, uc, 0.002)
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    column_step = plant.advance(s, uc, 0.002)
+    torch.testing.assert_close(column_step[0], tensor_step[0], rtol=1e-13, atol=1e-13)
+    assert torch.equal(column_step[1], tensor_step[1]) and tensor_step[1].any() and not tensor_step[1].all()
