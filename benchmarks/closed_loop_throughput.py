@@ -1,6 +1,6 @@
 """Closed-loop throughput: env-steps per second against batch size, dtype and device, with baselines.
 
-    python benchmarks/closed_loop_throughput.py [--batches 1 16 256 4096 16384] [--compile] [--out FILE]
+    python benchmarks/closed_loop_throughput.py [--batches 1 16 256 4096 16384] [--compile] [--min-time S] [--out FILE]
 
 One env-step = one 2 ms controller period (plant RK4 + actuators + three-loop controller with MLP
 approximators + adaptation + streaming metrics + envelope check: a ``ControllerPeriod``, as
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -48,11 +49,13 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: bool = False) -> dict:
+def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: bool = False,
+                    min_time: float = 0.0) -> dict:
     """Env-steps/s of the closed loop as :func:`hsuav_torch.simulate` runs it, and its cost split, at one batch size.
 
     One step is one :class:`~hsuav_torch.sim.closed_loop.ControllerPeriod` (controller, adaptation, metrics,
     plant RK4, envelope check) plus the host check for new divergences that ``simulate`` makes every period.
+    The rate is the mean over at least ``steps`` periods and at least ``min_time`` seconds (s).
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
     from hsuav_torch.fast_path import compile_step, steady_loop
@@ -81,6 +84,11 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
         loop(3)  # warm-up (and compilation)
         _sync(device)
         warm = time.perf_counter() - t0
+        with steady_loop(compiled):
+            t0 = time.perf_counter()
+            loop(3)
+            _sync(device)
+            steps = max(steps, math.ceil(min_time / max((time.perf_counter() - t0) / 3, 1e-9)))
         with steady_loop(compiled):  # as simulate does after its first compiled period
             t0 = time.perf_counter()
             loop(steps)
@@ -176,6 +184,7 @@ def main() -> None:
     p.add_argument("--compile-only", nargs="*", default=[], metavar="DTYPE:B",
                    help="with --compile, compile only these (e.g. float64:1 float64:4096); default: all")
     p.add_argument("--numpy-steps", type=int, default=300)
+    p.add_argument("--min-time", type=float, default=2.0, help="seconds each timed row runs at least (default 2)")
     p.add_argument("--no-memory", action="store_true")
     p.add_argument("--out", type=Path, default=HERE / "results" / f"throughput_{platform.node()}.json")
     a = p.parse_args()
@@ -190,7 +199,7 @@ def main() -> None:
                 steps = max(3, min(200, 40_000 // max(b, 1) if device == "cpu" else 200))
                 wanted = not a.compile_only or f"{dtype}:{b}" in a.compile_only
                 for compiled in ([False, True] if a.compile and wanted else [False]):
-                    r = measure_package(b, dtype, device, steps, compiled)
+                    r = measure_package(b, dtype, device, steps, compiled, a.min_time)
                     r["ratio_to_numpy"] = r["env_steps_per_s"] / npy["closed_loop_steps_per_s"]
                     rows.append(r)
                     detail = "; ".join(f"{k} {v:.3f} ms" for k, v in r["split_ms"].items()) or \
