@@ -89,6 +89,20 @@ def test_interrupted_run_writes_partial_outputs(tmp_path: Path, sig: int) -> Non
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
 
 
+def test_a_stop_request_ends_the_run_after_the_current_period() -> None:
+    """What the SIGINT/SIGTERM handlers of the app do: a set stop event (here before the run starts) ends the run
+    after its first controller period, partial, with the sample that was logged."""
+    import threading
+
+    stop = threading.Event()
+    stop.set()
+    cfg = _cfg(duration=3.0)
+    cfg.sim.log_dt = 0.002
+    r = H.simulate(cfg, stop=stop)
+    assert r.partial and r.info["interrupted"] and r.info["controller_steps"] == 1
+    assert r.info["t_end_s"] == pytest.approx(cfg.controller.dt) and r.time.numel() == 1
+
+
 def test_envelope_is_configurable() -> None:
     cfg = _cfg(duration=3.0)
     cfg.sim.envelope.alpha_max_deg = 1.3  # the manoeuvre's +0.25 deg step at 2 s crosses it

@@ -8,11 +8,13 @@ simulation starts, with the key named.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
 import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 
@@ -47,10 +49,11 @@ def _hparams(cfg: ExperimentConfig) -> dict:
             "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}
 
 
-def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
+def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: threading.Event | None = None) -> dict:
     """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
 
-    Returns the metrics.json content.
+    ``stop`` (optional) ends the simulation early when set (see :func:`~hsuav_torch.sim.closed_loop.simulate`); the
+    outputs are then written for what was simulated. Returns the metrics.json content.
     """
     cfg = as_experiment_config(cfg)
     torch.manual_seed(cfg.seed)
@@ -69,7 +72,7 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
             bar.n = round(100 * frac)
             bar.refresh()
 
-    result = simulate(cfg, progress=progress)
+    result = simulate(cfg, progress=progress, stop=stop)
     if progress is not None:
         progress(result.info["t_end_s"] / duration)
         bar.close()
@@ -103,9 +106,10 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path) -> dict:
 def main(cfg: DictConfig) -> None:
     """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/)."""
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, functools.partial(_request_stop, stop)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        summary = run_experiment(cfg, out_dir)
+        summary = run_experiment(cfg, out_dir, stop)
     except Exception as err:
         # Recorded for the comparison tool; Hydra reports the failure and goes on with the other jobs.
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -113,12 +117,16 @@ def main(cfg: DictConfig) -> None:
         log.error("%s: %s", type(err).__name__, err)
         raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     if summary.get("interrupted"):
         log.error("interrupted at t = %.3f s: partial results written to %s", summary["t_end_s"], out_dir)
         sys.exit(130)
 
 
-def _terminate(signum: int, frame: object) -> None:
-    """SIGTERM (a cluster's job kill) ends the run like Ctrl-C: what was simulated is written out, marked partial."""
-    raise KeyboardInterrupt(f"signal {signum}")
+def _request_stop(stop: threading.Event, signum: int, frame: object) -> None:
+    """The first SIGINT (Ctrl-C) or SIGTERM (a cluster's job kill) asks the run to stop after the current controller
+    period: what was simulated is written out, marked partial. A second one interrupts at once."""
+    if stop.is_set():
+        raise KeyboardInterrupt(f"signal {signum}")
+    stop.set()

@@ -6,6 +6,7 @@ import contextlib
 import functools
 import math
 import operator
+import threading
 import time
 from typing import Any
 
@@ -191,13 +192,18 @@ class ControllerPeriod:
         return {**kept, "s": s_next, "new": new, "reason": reason, "exits": exits}
 
 
-def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) -> SimResult:
+def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
+             stop: threading.Event | None = None) -> SimResult:
     """Run plant + actuators + controller for a batch and return signals and metrics.
 
     Parameters
     ----------
     cfg : ExperimentConfig, OmegaConf object or dict (merged onto the defaults, validated first).
     progress : optional callable (fraction done) for a progress bar.
+    stop : optional event; once set, the run ends after the current controller period (after the first one at
+        the earliest), as a KeyboardInterrupt would: what was simulated is returned, marked ``partial``. The
+        command-line app sets it from SIGINT/SIGTERM handlers, so that a signal never interrupts the run halfway
+        through an operation.
 
     Returns
     -------
@@ -228,6 +234,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None) ->
     with grad_mode, contextlib.ExitStack() as stance:
         try:
             for k in range(n_ctrl + 1):
+                if k and stop is not None and stop.is_set():
+                    raise KeyboardInterrupt("stop requested")
                 t = k * dtc
                 faults.update(t, s[:, 12:15])
                 s = plant.hold_stuck(s)
