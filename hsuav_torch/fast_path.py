@@ -20,10 +20,10 @@ import torch
 from torch import Tensor
 
 __all__ = ["compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS", "small_sum",
-           "add_all", "compiling_columns", "batch_last", "columns", "map_columns", "stack_rows", "rows"]
+           "add_all", "compiling_columns", "batch_last", "columns", "map_columns", "stack_rows", "rows", "State"]
 
 F = TypeVar("F", bound=Callable)
-S = TypeVar("S", Tensor, tuple)
+State = TypeVar("State", Tensor, tuple)  # a signal [B, n], or the tuple of its n columns [B] (columns)
 
 # Large batches: inductor's vectorisation forced on, over all cores. Small batches: its defaults (scalar
 # code where vectors would be mostly masked tails) on one thread (at B = 1 the OpenMP barrier between
@@ -75,7 +75,7 @@ def columns(x: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
     return x.unbind(-1) if isinstance(x, Tensor) else tuple(x)
 
 
-def map_columns(fn: Callable[..., Tensor], *states: S) -> S:
+def map_columns(fn: Callable[..., Tensor], *states: State) -> State:
     """``fn`` applied to tensors, or entry by entry to tuples of tensors (states given as their columns)."""
     if isinstance(states[0], Tensor):
         return fn(*states)

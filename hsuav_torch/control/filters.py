@@ -8,16 +8,13 @@ controller passes columns, so that a compiled period keeps every filter state as
 from __future__ import annotations
 
 import math
-from typing import TypeVar
 
 import torch
 from torch import Tensor
 
-from ..fast_path import map_columns
+from ..fast_path import State, map_columns
 
 __all__ = ["FirstOrderFilter", "SecondOrderPrefilter"]
-
-S = TypeVar("S", Tensor, tuple)
 
 
 class FirstOrderFilter:
@@ -32,12 +29,12 @@ class FirstOrderFilter:
         self.tau = float(tau)
         self.x: Tensor | tuple[Tensor, ...] | None = None
 
-    def output(self, u: S) -> tuple[S, S]:
+    def output(self, u: State) -> tuple[State, State]:
         if self.x is None:
             self.x = map_columns(torch.clone, u)
         return self.x, map_columns(lambda u, x: (u - x) / self.tau, u, self.x)
 
-    def advance(self, u: S, dt: float) -> None:
+    def advance(self, u: State, dt: float) -> None:
         gain = 1.0 - math.exp(-dt / self.tau)
         self.x = map_columns(lambda x, u: x + gain * (u - x), self.x, u)
 
@@ -55,11 +52,11 @@ class SecondOrderPrefilter:
         self.x: Tensor | tuple[Tensor, ...] | None = None
         self.v: Tensor | tuple[Tensor, ...] | None = None
 
-    def reset(self, x0: S) -> None:
+    def reset(self, x0: State) -> None:
         """Start at rest at ``x0`` [B, n] (or its columns)."""
         self.x, self.v = map_columns(torch.clone, x0), map_columns(torch.zeros_like, x0)
 
-    def advance(self, c: S, dt: float) -> None:
+    def advance(self, c: State, dt: float) -> None:
         m = _discretisation(self.omega, self.zeta, dt)
         x, v = self.x, self.v
         self.x = map_columns(lambda x, v, c: m[0][0] * x + m[0][1] * v + m[0][2] * c, x, v, c)

@@ -8,31 +8,30 @@ update is then applied to each, and ``f`` returns a tuple of the same structure.
 
 from __future__ import annotations
 
-from typing import Callable, TypeVar
+from typing import Callable
 
 from torch import Tensor
 
 from ..errors import ConfigError
-from ..fast_path import map_columns as _map
+from ..fast_path import State, map_columns
 
 __all__ = ["rk4_step", "euler_step", "INTEGRATORS", "get_integrator"]
 
-S = TypeVar("S", Tensor, tuple)
-Derivative = Callable[[S, S], S]
+Derivative = Callable[[State, State], State]
 
 
-def rk4_step(f: Derivative, x: S, u: S, dt: float) -> S:
+def rk4_step(f: Derivative, x: State, u: State, dt: float) -> State:
     """Classical fourth-order Runge-Kutta step. x: [B, n] (or its columns); u: [B, m] held; dt: s. Returns x(t + dt)."""
     k1 = f(x, u)
-    k2 = f(_map(lambda x, k: x + (0.5 * dt) * k, x, k1), u)
-    k3 = f(_map(lambda x, k: x + (0.5 * dt) * k, x, k2), u)
-    k4 = f(_map(lambda x, k: x + dt * k, x, k3), u)
-    return _map(lambda x, k1, k2, k3, k4: x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), x, k1, k2, k3, k4)
+    k2 = f(map_columns(lambda x, k: x + (0.5 * dt) * k, x, k1), u)
+    k3 = f(map_columns(lambda x, k: x + (0.5 * dt) * k, x, k2), u)
+    k4 = f(map_columns(lambda x, k: x + dt * k, x, k3), u)
+    return map_columns(lambda x, k1, k2, k3, k4: x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), x, k1, k2, k3, k4)
 
 
-def euler_step(f: Derivative, x: S, u: S, dt: float) -> S:
+def euler_step(f: Derivative, x: State, u: State, dt: float) -> State:
     """Explicit Euler step (for integrator ablations). x: [B, n] (or its columns); u: [B, m] held; dt: s."""
-    return _map(lambda x, k: x + dt * k, x, f(x, u))
+    return map_columns(lambda x, k: x + dt * k, x, f(x, u))
 
 
 INTEGRATORS: dict[str, Callable[[Derivative, Tensor, Tensor, float], Tensor]] = {

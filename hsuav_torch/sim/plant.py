@@ -75,11 +75,11 @@ class ActuatedPlant:
         Compiled at ``SMALL_BATCH`` environments or more (:func:`~hsuav_torch.fast_path.compiling_columns`) the
         integrator runs over the 17 state columns [B], so that the stages never stack the state: each stage is
         then elementwise over B, with no [B, 17] buffer read back with stride 17."""
+        cols = s.unbind(-1)
+        outside = self.vehicle.outside_fit_range(cols[:12], self.actuators.output_columns(cols[12:]))
         if compiling_columns(s.shape[0]):
-            cols, u = s.unbind(-1), uc.unbind(-1)
-            s_next = torch.stack(self._integrate(self.derivative_columns, cols, u, dt), dim=-1)
-            return s_next, self.vehicle.outside_fit_range(cols[:12], self.actuators.output_columns(cols[12:]))
-        return self._integrate(self.derivatives, s, uc, dt), self.vehicle.outside_fit_range(*self.split(s))
+            return torch.stack(self._integrate(self.derivative_columns, cols, uc.unbind(-1), dt), dim=-1), outside
+        return self._integrate(self.derivatives, s, uc, dt), outside
 
     def step(self, s: Tensor, uc: Tensor, dt: float, warn: bool = True) -> Tensor:
         """Advance the joint state by ``dt`` (s) with commands ``uc`` held; counts fit-range exits."""

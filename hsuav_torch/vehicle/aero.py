@@ -27,7 +27,8 @@ from torch import Tensor
 from ..fast_path import add_all
 
 __all__ = [
-    "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives", "cm_rudder", "evaluate_fits",
+    "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives",
+    "cm_rudder", "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
 ]
 
