@@ -68,7 +68,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
-    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, [0.0], telemetry=False)  # no logging
+    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, 1, telemetry=False)  # no logging
     run = compile_step(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():

@@ -9,7 +9,7 @@ and the errors.
 
 from .approximators import MLP, RBF, FullyTunedRBF, Zero
 from .config import ExperimentConfig
-from .errors import ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
+from .errors import ArgumentError, ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
 from .sim.closed_loop import simulate
 from .sim.result import SimResult
 from .vehicle import (ActuatorParams, AeroCorrections, TrimResult, UncertaintySpec, VehicleParams,
@@ -21,5 +21,5 @@ __all__ = [
     "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "VehicleParams",
     "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
     "RBF", "FullyTunedRBF", "MLP", "Zero",
-    "HsuavError", "ConfigError", "TrimError", "DivergenceError", "EnvelopeError",
+    "HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError",
 ]

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 from .errors import ConfigError
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
            "EnvelopeConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "FaultConfig", "LoggerConfig", "ExperimentConfig",
-           "validate"]
+           "validate", "env_ids"]
 
 
 @dataclass
@@ -124,11 +124,15 @@ class EnvelopeConfig:
 @dataclass
 class SimConfig:
     dt: float = 0.002  # plant step (s)
-    duration: float | None = None  # s; None: the scenario's duration
+    duration: float | None = None  # s, a multiple of controller.dt; None: the scenario's duration
     batch_size: int = 1
+    # Environment indices of the batch (empty: 0 .. batch_size - 1). Every draw of environment i (its
+    # uncertainty multipliers, its sensor noise) is a function of (seed, i) alone, so sim.env_ids=[24]
+    # sim.batch_size=1 reruns environment 24 of a Monte-Carlo batch on its own (see its divergence record).
+    env_ids: list[int] = field(default_factory=list)
     device: str = "cpu"
     dtype: str = "float64"
-    log_dt: float = 0.02  # s between logged samples; 0 disables trajectory logging
+    log_dt: float = 0.02  # s between logged samples, a multiple of controller.dt; 0 disables trajectory logging
     integrator: str = "rk4"
     compile: bool = False  # fast path: one compiled graph per controller period; 1.5-3 min to compile on CPU (cached)
     progress: bool = False
@@ -222,7 +226,7 @@ def validate(cfg: ExperimentConfig) -> None:
     from .approximators.mlp import ACTIVATIONS
     from .control.dsc import FEATURES
     from .sim.integrators import INTEGRATORS
-    from .sim.scenarios import SCENARIOS
+    from .sim.scenarios import SCENARIOS, validate_params
 
     def walk(prefix: str, obj: Any) -> None:
         items = obj.__dict__.items() if hasattr(obj, "__dataclass_fields__") else (
@@ -233,6 +237,8 @@ def validate(cfg: ExperimentConfig) -> None:
             walk(key, v)
 
     walk("", cfg)
+    if not (isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and 0 <= cfg.seed < 2**63):
+        raise ConfigError("seed", cfg.seed, "an integer in [0, 2**63)")
     c, s = cfg.controller, cfg.sim
     for key in ("dt", "k1", "k2", "k3", "tau2", "tau3", "tau_delta", "k_v", "prefilter_omega", "prefilter_zeta"):
         _positive(f"controller.{key}", getattr(c, key))
@@ -271,6 +277,19 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("sim.log_dt", s.log_dt, "a number >= 0 (0: no trajectory logging)")
     if s.duration is not None:
         _positive("sim.duration", s.duration)
+    _positive("scenario.duration", cfg.scenario.duration)
+    for key, v in (("sim.duration", s.duration if s.duration is not None else cfg.scenario.duration),
+                   ("sim.log_dt", s.log_dt)):
+        n = v / c.dt
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):  # the run advances in whole controller periods
+            raise ConfigError(key if key != "sim.duration" or s.duration is not None else "scenario.duration", v,
+                              f"a multiple of controller.dt = {c.dt} s (the run advances in whole controller periods)")
+    if s.env_ids:
+        if len(s.env_ids) != s.batch_size:
+            raise ConfigError("sim.batch_size", s.batch_size, f"len(sim.env_ids) = {len(s.env_ids)}")
+        if any(not isinstance(i, int) or isinstance(i, bool) or i < 0 for i in s.env_ids) or \
+                len(set(s.env_ids)) != len(s.env_ids):
+            raise ConfigError("sim.env_ids", list(s.env_ids), "distinct environment indices >= 0")
     if not (s.device == "cpu" or s.device.startswith("cuda")):
         raise ConfigError("sim.device", s.device, "'cpu' or 'cuda[:N]'")
     if s.device.startswith("cuda"):
@@ -280,9 +299,9 @@ def validate(cfg: ExperimentConfig) -> None:
             raise ConfigError("sim.device", s.device, "an available device (torch.cuda.is_available() is False)")
     if cfg.scenario.name not in SCENARIOS:
         raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}")
+    validate_params(cfg.scenario.name, cfg.scenario.params)
     if not 4.0 <= cfg.scenario.mach <= 24.0:
         raise ConfigError("scenario.mach", cfg.scenario.mach, "in [4, 24], the range of the hypersonic fits")
-    _positive("scenario.duration", cfg.scenario.duration)
     if not 0 <= cfg.scenario.altitude <= 80_000:
         raise ConfigError("scenario.altitude", cfg.scenario.altitude, "in [0, 80000] m")
     for k in cfg.uncertainty.overrides:
@@ -316,16 +335,26 @@ def validate(cfg: ExperimentConfig) -> None:
                 raise ConfigError(f"{p}.{key}", getattr(a, key), "an integer >= 1")
     for key in ("tau", "max_deflection_deg", "max_rate_deg_s"):
         _positive(f"actuator.{key}", getattr(cfg.actuator, key))
+    if cfg.actuator.max_deflection_deg > 20.0:  # Keshmiri 2005: the control-increment fits hold for |delta| <= 20 deg
+        raise ConfigError("actuator.max_deflection_deg", cfg.actuator.max_deflection_deg,
+                          "a limit <= 20 deg, the validity range of the control-increment fits")
     _validate_faults(cfg)
+
+
+def env_ids(cfg: ExperimentConfig) -> Sequence[int]:
+    """The environment indices of a run: ``sim.env_ids``, or ``range(batch_size)`` (lazy: B may be huge)."""
+    return list(cfg.sim.env_ids) or range(cfg.sim.batch_size)
 
 
 def _validate_faults(cfg: ExperimentConfig) -> None:
     from .sim.faults import SENSOR_CHANNELS, SURFACES
 
     f = cfg.faults
+    ids = env_ids(cfg)
     for i, env in enumerate(f.envs):
-        if not (isinstance(env, int) and 0 <= env < cfg.sim.batch_size):
-            raise ConfigError(f"faults.envs[{i}]", env, f"an environment index in [0, {cfg.sim.batch_size})")
+        if not (isinstance(env, int) and env in ids):
+            where = f"[0, {cfg.sim.batch_size})" if not cfg.sim.env_ids else f"sim.env_ids = {ids}"
+            raise ConfigError(f"faults.envs[{i}]", env, f"an environment index of this run, in {where}")
     for key, table, lo, hi in (("effectiveness", f.effectiveness, 0.0, 1.0), ("bias_deg", f.bias_deg, -20.0, 20.0)):
         for name, v in table.items():
             if name not in SURFACES:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["HsuavError", "ConfigError", "TrimError", "DivergenceError", "EnvelopeError"]
+__all__ = ["HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError"]
 
 
 class HsuavError(Exception):
@@ -15,6 +15,23 @@ class ConfigError(HsuavError, ValueError):
     def __init__(self, key: str, value: object, expected: str) -> None:
         self.key, self.value, self.expected = key, value, expected
         super().__init__(f"invalid config value {key}={value!r}: expected {expected}")
+
+    def __reduce__(self) -> tuple:
+        # Rebuilt from its three arguments, so that a job's error crosses process boundaries (joblib, submitit).
+        return type(self), (self.key, self.value, self.expected)
+
+
+class ArgumentError(HsuavError, ValueError):
+    """An invalid argument of a call (a state, an input, a step length). The message names the argument, what it got
+    and what was expected."""
+
+    def __init__(self, name: str, got: str, expected: str) -> None:
+        self.name, self.got, self.expected = name, got, expected
+        super().__init__(f"invalid argument {name}: got {got}; expected {expected}")
+
+    def __reduce__(self) -> tuple:
+        # Rebuilt from its three arguments (the message alone does not fit the constructor), so it pickles.
+        return type(self), (self.name, self.got, self.expected)
 
 
 class TrimError(HsuavError):

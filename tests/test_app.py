@@ -72,6 +72,20 @@ def test_tensorboard_events_hold_w3_and_signals(run_dir: Path) -> None:
                                            ("controller.dt=0.003", "controller.dt")])
 def test_bad_config_fails_before_simulating(override: str, key: str, tmp_path: Path) -> None:
     proc = _run(override, f"hydra.run.dir={tmp_path}")
-    assert proc.returncode != 0
+    assert proc.returncode == 1
     assert key in proc.stderr + proc.stdout
+    assert "Traceback" not in proc.stderr  # one line; the traceback only with HYDRA_FULL_ERROR=1
     assert not (tmp_path / "metrics.json").exists()
+
+
+def test_rerun_into_an_old_directory_leaves_no_stale_file(tmp_path: Path) -> None:
+    """A failed rerun must not leave the old metrics.json beside its error (compare would read it as the new
+    config's result), and a valid rerun must not leave the old error.txt."""
+    ok = ("sim.duration=0.1", "logger.figures=false", f"hydra.run.dir={tmp_path}")
+    assert _run(*ok).returncode == 0 and (tmp_path / "metrics.json").exists()
+    proc = _run("sim.dt=-1", f"hydra.run.dir={tmp_path}")
+    assert proc.returncode == 1
+    assert (tmp_path / "error.txt").exists() and "sim.dt" in (tmp_path / "error.txt").read_text()
+    assert not any((tmp_path / n).exists() for n in ("metrics.json", "config_resolved.json", "tensorboard"))
+    assert _run(*ok).returncode == 0
+    assert (tmp_path / "metrics.json").exists() and not (tmp_path / "error.txt").exists()

@@ -52,8 +52,26 @@ def test_sensor_errors_are_seeded_and_biased() -> None:
     assert torch.equal(ma, mb)
     torch.testing.assert_close(ma[:, 6], torch.full((3,), math.radians(0.5), dtype=torch.float64))
     assert ma[:, 10].abs().max() > 0 and torch.all(ma[:, [0, 3, 9]] == 0)
-    n = torch.stack([a.measure(x)[:, 10] for _ in range(2000)])
+    assert torch.equal(a.measure(x), ma)  # the noise is a draw of (seed, environment, time, channel)
+    n = torch.stack([_measure_at(a, x, k * 0.002)[:, 10] for k in range(2000)])
     assert n.std().item() == pytest.approx(math.radians(0.1), rel=0.05)
+    assert abs(torch.corrcoef(n.T)[0, 1]) < 0.1  # independent across environments
+
+
+def _measure_at(f: Faults, x: torch.Tensor, t: float) -> torch.Tensor:
+    f.update(t, torch.zeros(x.shape[0], 3, dtype=x.dtype))
+    return f.measure(x)
+
+
+def test_sensor_noise_of_an_environment_does_not_depend_on_the_batch() -> None:
+    """Environment 2's noise at t is the same in a batch of 3 as alone (env_ids=[2]), and differs from environment 0's."""
+    x3, x1 = torch.zeros(3, 12, dtype=torch.float64), torch.zeros(1, 12, dtype=torch.float64)
+    batch = Faults(FaultConfig(sensor_noise={"q": 0.1, "alpha": 0.05}), 3, torch.float64, torch.device("cpu"), seed=4)
+    alone = Faults(FaultConfig(sensor_noise={"q": 0.1, "alpha": 0.05}), 1, torch.float64, torch.device("cpu"), seed=4,
+                   env_ids=[2])
+    for t in (0.0, 0.002, 1.5):
+        full, one = _measure_at(batch, x3, t), _measure_at(alone, x1, t)
+        assert torch.equal(full[2], one[0]) and not torch.equal(full[0], full[2])
 
 
 def test_gust_pulse_shape() -> None:

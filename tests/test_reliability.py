@@ -82,11 +82,124 @@ def test_interrupted_run_writes_partial_outputs(tmp_path: Path, sig: int) -> Non
     time.sleep(4.0)  # some simulated time
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=300)
-    assert proc.returncode != 0
+    assert proc.returncode == 128 + sig  # 130 for SIGINT, 143 for SIGTERM, as a process killed by the signal
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["partial"] is True and 0 < m["t_end_s"] < 600
     assert (tmp_path / "figures" / "fig3_alpha.png").exists()
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
+
+
+@pytest.mark.slow
+def test_a_second_interrupt_while_writing_leaves_valid_files(tmp_path: Path) -> None:
+    """Ctrl-C, then Ctrl-C again as soon as metrics.json is there (while the figures are written): the run exits
+    130 with a complete metrics.json and only complete figures, no temporary file."""
+    import matplotlib.pyplot as plt
+
+    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
+                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.time() + 120
+    while not (tmp_path / "config_resolved.json").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    deadline = time.time() + 120
+    while not (tmp_path / "metrics.json").exists() and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["partial"] is True and m["interrupted"] is True
+    assert not list(tmp_path.rglob("*.tmp-*"))
+    for png in (tmp_path / "figures").glob("*.png"):
+        assert plt.imread(str(png)).size > 0, png
+
+
+def test_draws_depend_on_seed_and_environment_index_only() -> None:
+    """Environment i is the same vehicle in a batch of 1, 4 or 32, alone (env_ids=[i]) and in float32."""
+    from hsuav_torch.vehicle.uncertainty import UNCERTAIN_NAMES, sample_multipliers
+
+    for dist in ("uniform", "normal"):
+        spec = H.UncertaintySpec({"aero": 0.2, "mass": 0.1, "inertia": 0.1, "thrust": 0.05}, dist)
+        one, four, many = (sample_multipliers(spec, b, 7) for b in (1, 4, 32))
+        alone = sample_multipliers(spec, 1, 7, env_ids=[24])
+        f32 = sample_multipliers(spec, 32, 7, dtype=torch.float32)
+        for n in UNCERTAIN_NAMES:
+            assert one[n][0] == four[n][0] == many[n][0] and torch.equal(four[n], many[n][:4]), n
+            assert alone[n][0] == many[n][24], n
+            assert f32[n][24] == many[n][24].float(), n
+        assert len({float(many["mass"][i]) for i in range(32)}) == 32  # the environments differ
+        other = sample_multipliers(H.UncertaintySpec({"aero": 0.2}, dist), 32, 7)
+        assert torch.equal(other["CL_basic"], many["CL_basic"])  # a name's draw ignores the other names' ranges
+        assert not torch.equal(sample_multipliers(spec, 32, 8)["mass"], many["mass"])
+
+
+def test_a_diverged_environment_reruns_alone_from_its_record() -> None:
+    """The divergence record stores the multipliers and the overrides (sim.env_ids=[i] sim.batch_size=1) that fly that
+    vehicle alone: it diverges again at the same time, for the same reason, from the same state."""
+    bad = {"1": {"Cm_control": 0.02}, "4": {"Cm_control": 0.02}}
+    batch = simulate_quiet(_cfg(bad))
+    rec = {r["env"]: r for r in batch.info["divergences"]}[4]
+    assert rec["rerun"] == "sim.env_ids=[4] sim.batch_size=1"
+    assert rec["multipliers"]["Cm_control"] == 0.02 and set(rec["multipliers"]) == set(batch.info["divergences"][0][
+        "multipliers"])
+    cfg = _cfg(bad)
+    cfg.sim.env_ids, cfg.sim.batch_size = [4], 1
+    alone = simulate_quiet(cfg)
+    [again] = alone.info["divergences"]
+    assert again["env"] == 4 and again["time_s"] == rec["time_s"] and again["reason"] == rec["reason"]
+    assert again["multipliers"] == rec["multipliers"]
+    for k, v in rec["state"].items():
+        assert again["state"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+
+
+@pytest.mark.parametrize("override, key", [({"batch_size": 10**9, "log_dt": 0.0}, "sim.batch_size"),
+                                           ({"duration": 1e9}, "sim.log_dt"),
+                                           ({"batch_size": 10**7}, "sim.log_dt")])
+def test_a_run_that_cannot_fit_is_refused_before_allocating(override: dict, key: str) -> None:
+    cfg = ExperimentConfig()
+    for k, v in override.items():
+        setattr(cfg.sim, k, v)
+    with pytest.raises(H.ConfigError, match="fits the host memory: it needs") as err:
+        H.simulate(cfg)
+    assert err.value.key == key
+
+
+def test_an_oversized_approximator_is_named() -> None:
+    from hsuav_torch.sim.budget import check_memory
+
+    cfg = ExperimentConfig()
+    cfg.sim.log_dt = 0.0
+    cfg.approximator.loop2.kind, cfg.approximator.loop2.centres_per_dim = "rbf", 500
+    with pytest.raises(H.ConfigError, match="largest part is approximator loop2") as err:
+        check_memory(cfg, available={"host": 8 * 2**30, "device": 8 * 2**30})
+    assert err.value.key == "approximator.loop2.centres_per_dim" and err.value.value == 500
+    cfg.approximator.loop2.centres_per_dim = 3
+    parts = check_memory(cfg, available={"host": 8 * 2**30, "device": 8 * 2**30})
+    assert parts["approximator loop2"][1] == 27 * 3 * 4 * 8  # W [27, 3] per environment, 4x for the temporaries
+
+
+def test_commands_of_a_long_run_are_streamed_and_checked() -> None:
+    """A run of 10^12 controller periods starts at once (nothing is tabulated up front); a command outside the flight
+    envelope beyond the periods checked at start-up is refused when the run reaches it, with the key named."""
+    from hsuav_torch.sim.closed_loop import CommandStream, as_experiment_config, build
+    from hsuav_torch.sim.scenarios import get_scenario
+
+    cfg = as_experiment_config(ExperimentConfig())
+    _, _, _, scenario, tr = build(cfg)
+    like = torch.zeros(1, dtype=torch.float64)
+    stream = CommandStream(scenario, tr, cfg, 10**12, like, chunk=64, check_periods=128)
+    late = 10**12 - 1
+    assert stream[late].shape == (len(stream.names),) and torch.equal(stream[5], stream[5])
+    cfg.scenario.params = {"alpha_steps_deg": [[1.0, 0.25], [5.0, 3.0]]}  # +3 deg at 5 s: beyond the trimmable range
+    scenario = get_scenario("manoeuvre", cfg.scenario.params)
+    stream = CommandStream(scenario, tr, cfg, 10**6, like, chunk=64, check_periods=128)  # 0.26 s checked: fine
+    with pytest.raises(H.ConfigError, match=r"alpha_c = .* at t = 5\.000 s") as err:
+        for k in range(3000):  # period by period, as the run reads it
+            stream[k]
+    assert k == 2496  # the first period of the chunk of 64 holding t = 5 s (period 2500)
+    assert err.value.key == "scenario.params"
 
 
 def test_a_stop_request_ends_the_run_after_the_current_period() -> None:

@@ -36,16 +36,30 @@ def test_joblib_multirun_and_comparison(tmp_path: Path) -> None:
     assert (tmp_path / "cmp" / "comparison.png").stat().st_size > 10_000
 
 
-@pytest.mark.slow
-def test_failed_job_keeps_the_others_and_is_reported(tmp_path: Path) -> None:
-    sweep = tmp_path / "sweep"
-    # controller.dt=0.003 is not a multiple of sim.dt: that job fails validation, the other runs.
-    proc = _multirun(sweep, "controller.dt=0.002,0.003")
-    assert proc.returncode != 0
-    assert len(list(sweep.glob("*/metrics.json"))) == 1
+def _one_good_one_failed(sweep: Path, proc: subprocess.CompletedProcess, key: str) -> None:
+    """The sweep's failed job is reported on one line and leaves error.txt; the good job keeps its metrics.json."""
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert len(list(sweep.glob("*/metrics.json"))) == 1 and len(list(sweep.glob("*/error.txt"))) == 1
+    assert f"ConfigError: invalid config value {key}" in proc.stderr
+    assert "Traceback" not in proc.stderr and "BrokenProcessPool" not in proc.stderr
     assert compare.main([str(sweep)]) == 1
     md = (sweep / "comparison.md").read_text()
-    assert "Failed jobs (1)" in md and "controller.dt" in md
+    assert "Failed jobs (1)" in md and key in md
+
+
+@pytest.mark.slow
+def test_failed_job_keeps_the_others_and_is_reported(tmp_path: Path) -> None:
+    # controller.dt=0.003 is not a multiple of sim.dt: that job fails validation, the other runs.
+    proc = _multirun(tmp_path / "sweep", "controller.dt=0.002,0.003")
+    _one_good_one_failed(tmp_path / "sweep", proc, "controller.dt")
+
+
+@pytest.mark.slow
+def test_a_bad_job_does_not_abort_a_parallel_sweep(tmp_path: Path) -> None:
+    """The job's ConfigError crosses the process boundary (pickled back to the launcher) instead of breaking the
+    pool, so the valid job finishes and keeps its results."""
+    proc = _multirun(tmp_path / "sweep", "hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2", "sim.dt=0.002,-1")
+    _one_good_one_failed(tmp_path / "sweep", proc, "sim.dt")
 
 
 @pytest.mark.slow
@@ -54,3 +68,6 @@ def test_submitit_local_launcher(tmp_path: Path) -> None:
     proc = _multirun(sweep, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10", "approximator=none,mlp")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.glob("*/metrics.json"))) == 2
+    bad = tmp_path / "bad"
+    proc = _multirun(bad, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10", "sim.dt=0.002,-1")
+    _one_good_one_failed(bad, proc, "sim.dt")

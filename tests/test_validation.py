@@ -58,6 +58,17 @@ CASES = [
     ("logger.histograms", 0, "integer >= 1"),
     ("sim.envelope.alpha_max_deg", -5.0, "positive"),
     ("sim.envelope.mach_max", 1.0, "> sim.envelope.mach_min"),
+    ("seed", 2**64, "[0, 2**63)"),
+    ("seed", -1, "[0, 2**63)"),
+    ("sim.log_dt", 0.003, "multiple of controller.dt"),
+    ("sim.duration", 1.0001, "multiple of controller.dt"),
+    ("uncertainty.overrides", {"0": {"mass": 0.0}}, "multiplier > 0"),
+    ("uncertainty.overrides", {"0": {"inertia": 0.0}}, "multiplier > 0"),
+    ("actuator.max_deflection_deg", 90.0, "<= 20 deg"),
+    ("scenario.params", {"sine_period": 0}, "> 0"),
+    ("scenario.params", {"alpha_sine_deg": "abc"}, "finite number"),
+    ("scenario.params", {"alpha_steps_deg": 5}, "list of [t (s), value (deg)] pairs"),
+    ("scenario.params", {"sine_perod": 2.0}, "one of the parameters of scenario 'manoeuvre'"),
 ]
 
 
@@ -78,6 +89,23 @@ def test_wrong_type_in_a_dict_config_names_the_key() -> None:
         H.simulate({"controller": {"k2": "abc"}})
     with pytest.raises(H.ConfigError, match="controller.k22"):
         H.simulate({"controller": {"k22": 1.0}})
+
+
+def test_normal_draws_must_keep_multipliers_positive() -> None:
+    cfg = ExperimentConfig()
+    cfg.uncertainty.distribution, cfg.uncertainty.ranges = "normal", {"mass": 0.4}
+    with pytest.raises(H.ConfigError, match="< 1/3 with distribution 'normal'"):
+        H.simulate(cfg)
+
+
+def test_env_ids_must_be_distinct_indices() -> None:
+    cfg = ExperimentConfig()
+    cfg.sim.env_ids, cfg.sim.batch_size = [3, 3], 2
+    with pytest.raises(H.ConfigError, match="distinct environment indices"):
+        H.simulate(cfg)
+    cfg.sim.env_ids = [3, 4, 5]
+    with pytest.raises(H.ConfigError, match=r"sim.batch_size=2: expected len\(sim.env_ids\) = 3"):
+        H.simulate(cfg)
 
 
 def test_cuda_requested_without_a_device() -> None:

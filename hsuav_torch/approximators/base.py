@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from .. import _checks
 from ..errors import ConfigError
 from ..fast_path import small_sum
 
@@ -33,6 +34,7 @@ class Approximator(nn.Module):
     eta : float, robust-term gain divisor (v = z (...)/eta).
     c0 : float, the constant of the robust term (1/2 in steps 1-2, 2 in step 3, DESIGN.md s. 4).
     robust : bool, include the robust term (an ablation switch).
+    dtype : torch.float32 or torch.float64.  device : torch.device, str or None (CPU).
     """
 
     def __init__(self, n_in: int, n_out: int, batch_size: int, gamma_w: float = 10.0, sigma_w: float = 0.01,
@@ -40,15 +42,19 @@ class Approximator(nn.Module):
                  robust: bool = True, dtype: torch.dtype = torch.float64,
                  device: torch.device | str | None = None) -> None:
         super().__init__()
-        self.dtype, self.device = dtype, torch.device(device or "cpu")
+        for key, v in (("n_in", n_in), ("n_out", n_out), ("batch_size", batch_size)):
+            if not _checks.is_integer(v, 1):
+                raise ConfigError(f"approximator.{key}", v, "an integer >= 1")
+        self.dtype = _checks.float_dtype("approximator.dtype", dtype)
+        self.device = _checks.device("approximator.device", device)
         if modification not in MODIFICATIONS:
             raise ConfigError("approximator.modification", modification, f"one of {list(MODIFICATIONS)}")
         for key, v in (("gamma_w", gamma_w), ("eta", eta)):
-            if not v > 0:
-                raise ConfigError(f"approximator.{key}", v, "a positive number")
+            if not _checks.is_real(v, lambda g: g > 0):
+                raise ConfigError(f"approximator.{key}", v, "a positive finite number")
         for key, v in (("sigma_w", sigma_w), ("c0", c0)):
-            if not v >= 0:
-                raise ConfigError(f"approximator.{key}", v, "a number >= 0")
+            if not _checks.is_real(v, lambda g: g >= 0):
+                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
         self.n_in, self.n_out, self.batch_size = n_in, n_out, batch_size
         self.gamma_w, self.sigma_w, self.modification = float(gamma_w), float(sigma_w), modification
         self.normalize, self.eta, self.c0, self.use_robust = bool(normalize), float(eta), float(c0), bool(robust)
@@ -77,6 +83,12 @@ class Approximator(nn.Module):
         for name, gain in self._gains().items():
             total = total + 0.5 * self._deviation(name).flatten(1).pow(2).sum(1) / gain
         return total
+
+    @classmethod
+    def state_elements(cls, n_in: int, n_out: int, **hyper: object) -> int:
+        """Numbers of adapted state per environment that ``cls(n_in, n_out, B, **hyper)`` would hold, computed without
+        building it (the run's memory estimate, :mod:`hsuav_torch.sim.budget`)."""
+        return 0
 
     # --- helpers for subclasses -------------------------------------------------------------------
     def _gains(self) -> dict[str, float]:

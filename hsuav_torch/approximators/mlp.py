@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from .. import _checks
 from ..errors import ConfigError
 from ..fast_path import add_all, batch_last, compiling_columns, small_sum
 from .base import Approximator
@@ -39,10 +40,15 @@ class MLP(Approximator):
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
         if activation not in ACTIVATIONS:
             raise ConfigError("approximator.activation", activation, f"one of {list(ACTIVATIONS)}")
-        if not (isinstance(hidden, int) and hidden >= 1):
+        if not _checks.is_integer(hidden, 1):
             raise ConfigError("approximator.hidden", hidden, "an integer >= 1")
-        if not gamma_v > 0:
-            raise ConfigError("approximator.gamma_v", gamma_v, "a positive number")
+        if not _checks.is_real(gamma_v, lambda g: g > 0):
+            raise ConfigError("approximator.gamma_v", gamma_v, "a positive finite number")
+        for key, v in (("sigma_v", sigma_v), ("init_scale", init_scale)):
+            if not _checks.is_real(v, lambda g: g >= 0):
+                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
+        if not _checks.is_integer(seed, 0, 2**64):
+            raise ConfigError("approximator.seed", seed, "an integer in [0, 2**64)")
         self.activation, self.gamma_v, self.sigma_v = activation, float(gamma_v), float(sigma_v)
         g = torch.Generator().manual_seed(int(seed))
         v0 = (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
@@ -51,6 +57,10 @@ class MLP(Approximator):
         # shapes, each weight entry a contiguous [B] column for the compiled laws below.
         self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1)))
         self.register_buffer("W", batch_last(torch.zeros(batch_size, hidden, n_out, dtype=dtype, device=device)))
+
+    @classmethod
+    def state_elements(cls, n_in: int, n_out: int, hidden: int = 8, **hyper: object) -> int:
+        return (n_in + 1) * hidden + hidden * n_out  # V, W
 
     def _gains(self) -> dict[str, float]:
         return {"W": self.gamma_w, "V": self.gamma_v}

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import itertools
 
 import torch
 from torch import Tensor
 
+from .. import _checks
 from ..errors import ConfigError
 from .base import Approximator
 
@@ -15,10 +15,11 @@ __all__ = ["RBF", "grid_centres"]
 
 def grid_centres(n_in: int, per_dim: int, span: float = 1.0) -> Tensor:
     """Centres [per_dim^n_in, n_in] on a uniform grid over [-span, span]^n_in (scaled input units)."""
-    if per_dim < 1:
+    if not _checks.is_integer(per_dim, 1):
         raise ConfigError("approximator.centres_per_dim", per_dim, "an integer >= 1")
     axis = torch.linspace(-span, span, per_dim, dtype=torch.float64) if per_dim > 1 else torch.zeros(1, dtype=torch.float64)
-    return torch.tensor(list(itertools.product(axis.tolist(), repeat=n_in)), dtype=torch.float64)
+    # itertools.product order (the last input varies fastest), without a Python tuple per centre
+    return torch.stack(torch.meshgrid(*[axis] * n_in, indexing="ij"), -1).reshape(-1, n_in)
 
 
 class RBF(Approximator):
@@ -37,12 +38,16 @@ class RBF(Approximator):
     def __init__(self, n_in: int, n_out: int, batch_size: int, centres_per_dim: int = 3, width: float = 1.0,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
-        if not width > 0:
-            raise ConfigError("approximator.width", width, "a positive number")
+        if not _checks.is_real(width, lambda w: w > 0):
+            raise ConfigError("approximator.width", width, "a positive finite number")
         c = grid_centres(n_in, centres_per_dim).to(device=device, dtype=dtype)
         self.register_buffer("centres", c)  # [n_c, n_in], shared
         self.register_buffer("widths", torch.full((c.shape[0],), float(width), dtype=dtype, device=device))
         self.register_buffer("W", torch.zeros(batch_size, c.shape[0], n_out, dtype=dtype, device=device))
+
+    @classmethod
+    def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
+        return centres_per_dim**n_in * n_out  # W
 
     def _gains(self) -> dict[str, float]:
         return {"W": self.gamma_w}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from .. import _checks
 from ..errors import ConfigError
 from .base import Approximator
 from .rbf import grid_centres
@@ -40,8 +41,11 @@ class FullyTunedRBF(Approximator):
                  device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
         for key, v in (("width", width), ("gamma_c", gamma_c), ("gamma_s", gamma_s), ("min_width", min_width)):
-            if not v > 0:
-                raise ConfigError(f"approximator.{key}", v, "a positive number")
+            if not _checks.is_real(v, lambda g: g > 0):
+                raise ConfigError(f"approximator.{key}", v, "a positive finite number")
+        for key, v in (("sigma_c", sigma_c), ("sigma_s", sigma_s)):
+            if not _checks.is_real(v, lambda g: g >= 0):
+                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
         self.gamma_c, self.sigma_c, self.gamma_s, self.sigma_s = float(gamma_c), float(sigma_c), float(gamma_s), float(sigma_s)
         self.min_width = float(min_width)
         c = grid_centres(n_in, centres_per_dim).to(device=device, dtype=dtype)
@@ -51,6 +55,10 @@ class FullyTunedRBF(Approximator):
         self.register_buffer("W", torch.zeros(batch_size, n_c, n_out, dtype=dtype, device=device))
         self.register_buffer("C", c.expand(batch_size, n_c, n_in).clone())
         self.register_buffer("Wd", self.w_init.expand(batch_size, n_c).clone())
+
+    @classmethod
+    def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
+        return centres_per_dim**n_in * (n_out + n_in + 1)  # W, C, Wd
 
     def _gains(self) -> dict[str, float]:
         return {"W": self.gamma_w, "C": self.gamma_c, "Wd": self.gamma_s}

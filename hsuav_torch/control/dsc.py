@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -121,8 +121,8 @@ FEATURES: dict[str, Callable[[dict], Tensor]] = {
 }
 
 
-def _build(cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
-           device: torch.device) -> Approximator:
+def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type[Approximator], dict[str, Any]]:
+    """(class, constructor keyword arguments) of one loop's approximator: the config keys its kind takes."""
     cls = get_approximator(cfg.kind)
     kw = {k: v for k, v in asdict(cfg).items() if k not in ("kind", "inputs", "scales", "freeze_on_saturation")}
     common = {"gamma_w", "sigma_w", "modification", "normalize", "eta", "c0", "robust"}
@@ -133,7 +133,17 @@ def _build(cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype
     kw = {k: v for k, v in kw.items() if k in common | extra}
     if cfg.kind == "mlp":
         kw["seed"] = seed
+    return cls, kw
+
+
+def _build(cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
+           device: torch.device) -> Approximator:
+    cls, kw = approximator_arguments(cfg, seed)
     return cls(len(cfg.inputs), n_out, batch, dtype=dtype, device=device, **kw)
+
+
+# Outputs of each backstepping step's approximator: loop1 -> (alpha_d, mu_d), loop2 -> x2, loop3 -> x3.
+LOOP_OUTPUTS = {"loop1": 2, "loop2": 3, "loop3": 3}
 
 
 class DynamicSurfaceController(nn.Module):
@@ -158,9 +168,8 @@ class DynamicSurfaceController(nn.Module):
         B, dt, dev = model.batch_size, model.dtype, model.device
         self.loop_cfg = approximators
         self.approx = nn.ModuleDict({
-            "loop1": _build(approximators["loop1"], 2, B, seed, dt, dev),
-            "loop2": _build(approximators["loop2"], 3, B, seed + 1, dt, dev),
-            "loop3": _build(approximators["loop3"], 3, B, seed + 2, dt, dev),
+            loop: _build(approximators[loop], n_out, B, seed + i, dt, dev)
+            for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items())
         })
         self._scales = {k: torch.tensor(list(c.scales), dtype=dt, device=dev) for k, c in approximators.items()}
         self.max_deflection = float(max_deflection)

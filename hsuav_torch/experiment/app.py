@@ -8,10 +8,9 @@ simulation starts, with the key named.
 
 from __future__ import annotations
 
-import functools
-import json
 import logging
 import math
+import pickle
 import signal
 import sys
 import threading
@@ -22,17 +21,21 @@ import hydra
 import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import CompactHydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from ..config import ExperimentConfig
+from ..errors import HsuavError
 from ..sim.closed_loop import as_experiment_config, simulate
+from ..sim.result import SimResult
 from .figures import paper_figures
+from .outputs import prepare_run_dir, write_atomic, write_json
 from .provenance import provenance
 from .report import summarize
 from .tensorboard import TensorBoardLogger
 
-__all__ = ["main", "run_experiment", "CONF_DIR"]
+__all__ = ["main", "run_experiment", "write_outputs", "StopOnSignal", "JobError", "CONF_DIR"]
 
 log = logging.getLogger(__name__)
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
@@ -52,14 +55,19 @@ def _hparams(cfg: ExperimentConfig) -> dict:
 def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: threading.Event | None = None) -> dict:
     """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
 
-    ``stop`` (optional) ends the simulation early when set (see :func:`~hsuav_torch.sim.closed_loop.simulate`); the
-    outputs are then written for what was simulated. Returns the metrics.json content.
+    The outputs of an earlier run in ``out_dir`` are removed first and the directory is checked to be writable,
+    before the config is validated and anything is simulated. metrics.json is written first, then the figures, then
+    the events, each file atomically. ``stop`` (optional) ends the simulation early when set (see
+    :func:`~hsuav_torch.sim.closed_loop.simulate`); the outputs are then written for what was simulated. Returns
+    the metrics.json content.
     """
+    removed = prepare_run_dir(out_dir)
+    if removed:
+        log.info("removed the outputs of an earlier run in %s: %s", out_dir, ", ".join(removed))
     cfg = as_experiment_config(cfg)
     torch.manual_seed(cfg.seed)
-    out_dir.mkdir(parents=True, exist_ok=True)
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
-    (out_dir / "config_resolved.json").write_text(json.dumps(resolved, indent=2))
+    write_json(out_dir / "config_resolved.json", resolved)
     progress = None
     multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
@@ -76,10 +84,21 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     if progress is not None:
         progress(result.info["t_end_s"] / duration)
         bar.close()
+    summary = write_outputs(cfg, result, resolved, out_dir)
+    alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
+    log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
+             summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
+    return summary
+
+
+def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path) -> dict:
+    """metrics.json (first), the figures, then the TensorBoard events of a finished or stopped run; returns the
+    metrics.json content. ``resolved`` is the resolved config as a plain dict."""
     summary = summarize(result, cfg.sim.batch_size)
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
                    overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
+    write_json(out_dir / "metrics.json", summary)
     title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
              f"seed={cfg.seed}, env 0")
     figs = {}
@@ -95,38 +114,81 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
         for tag, path in figs.items():
             tb.log_figure_png(tag, path)
         tb.close()
-    (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
-    alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
-    log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
-             summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
     return summary
+
+
+class JobError(CompactHydraException):
+    """A job that failed on a known error (an invalid config, a run that cannot fit, an unwritable directory):
+    Hydra prints its one-line message, without a traceback unless ``HYDRA_FULL_ERROR=1``. It carries only its
+    message, so it crosses the process boundary of the joblib and submitit launchers."""
 
 
 @hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
 def main(cfg: DictConfig) -> None:
-    """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/)."""
+    """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/).
+
+    A failed job leaves ``error.txt`` (its traceback) and exits 1; in a multirun the other jobs go on and keep
+    their results. A job stopped by SIGINT or SIGTERM writes its partial results and exits 128 + the signal
+    number (130, 143), as a process killed by that signal would."""
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    stop = threading.Event()
-    previous = {s: signal.signal(s, functools.partial(_request_stop, stop)) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        summary = run_experiment(cfg, out_dir, stop)
-    except Exception as err:
-        # Recorded for the comparison tool; Hydra reports the failure and goes on with the other jobs.
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "error.txt").write_text("".join(traceback.format_exception(err)))
-        log.error("%s: %s", type(err).__name__, err)
-        raise
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    with StopOnSignal() as stop:
+        try:
+            summary = run_experiment(cfg, out_dir, stop.event)
+        except KeyboardInterrupt:
+            log.error("interrupted again while writing the outputs to %s: every file there is complete (metrics.json "
+                      "is written first), the ones not reached are missing", out_dir)
+            sys.exit(128 + (stop.signum or signal.SIGINT))
+        except Exception as err:
+            _record_failure(out_dir, err)
+            if isinstance(err, HsuavError):
+                raise JobError(f"{type(err).__name__}: {err}") from err
+            raise _picklable(err) from err
     if summary.get("interrupted"):
         log.error("interrupted at t = %.3f s: partial results written to %s", summary["t_end_s"], out_dir)
-        sys.exit(130)
+        sys.exit(128 + (stop.signum or signal.SIGINT))
 
 
-def _request_stop(stop: threading.Event, signum: int, frame: object) -> None:
-    """The first SIGINT (Ctrl-C) or SIGTERM (a cluster's job kill) asks the run to stop after the current controller
-    period: what was simulated is written out, marked partial. A second one interrupts at once."""
-    if stop.is_set():
-        raise KeyboardInterrupt(f"signal {signum}")
-    stop.set()
+def _record_failure(out_dir: Path, err: BaseException) -> None:
+    """error.txt (the traceback) for the comparison tool; the one-line reason in a multirun job's log (a single run's
+    is printed by Hydra)."""
+    text = "".join(traceback.format_exception(err))
+    try:
+        write_atomic(out_dir / "error.txt", lambda tmp: tmp.write_text(text))
+    except OSError as io:
+        log.error("could not write %s: %s", out_dir / "error.txt", io)
+    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    log.log(logging.ERROR if multirun else logging.DEBUG, "%s: %s", type(err).__name__, err)
+
+
+def _picklable(err: Exception) -> Exception:
+    """``err`` itself if it survives pickling (what a parallel launcher does with a job's result), else a
+    RuntimeError with its type and message: an exception that cannot be rebuilt would break the whole sweep."""
+    try:
+        pickle.loads(pickle.dumps(err))
+        return err
+    except Exception:
+        return RuntimeError(f"{type(err).__name__}: {err}")
+
+
+class StopOnSignal:
+    """While active, the first SIGINT (Ctrl-C) or SIGTERM (a cluster's job kill) sets ``event``, which asks the run
+    to stop after the current controller period: what was simulated is written out, marked partial. A second one
+    interrupts at once (KeyboardInterrupt). ``signum`` is the first signal received, or None."""
+
+    def __init__(self) -> None:
+        self.event, self.signum = threading.Event(), None
+        self._previous: dict = {}
+
+    def __enter__(self) -> "StopOnSignal":
+        self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.event.is_set():
+            raise KeyboardInterrupt(f"signal {signum}")
+        self.signum = signum
+        self.event.set()

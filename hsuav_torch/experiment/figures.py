@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..sim.result import SimResult  # noqa: E402
+from .outputs import write_atomic  # noqa: E402
 
 __all__ = ["paper_figures", "plot_states", "plot_controls", "plot_comparison"]
 
@@ -34,9 +35,12 @@ _STATE_AXES = {
 
 
 def _finish(fig: plt.Figure, path: Path) -> Path:
+    """Lay out, write atomically (an interrupted write leaves no truncated file) and close ``fig``."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png"))
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
+import logging
 import math
 import operator
 import threading
 import time
-from typing import Any
+import typing
+from typing import Any, Sequence
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
-from ..config import EnvelopeConfig, ExperimentConfig, validate
+from ..config import EnvelopeConfig, ExperimentConfig, env_ids, validate
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..fast_path import compile_step, steady_loop
@@ -23,18 +26,41 @@ from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 from .faults import Faults
 from .metrics import DIVERGENCE_REASONS, StreamingMetrics
 from .plant import ActuatedPlant
+from .budget import check_memory
 from .result import SignalRecorder, SimResult
 from .scenarios import get_scenario
 
-__all__ = ["simulate", "as_experiment_config", "build"]
+__all__ = ["simulate", "as_experiment_config", "build", "CommandStream"]
 
+log = logging.getLogger(__name__)
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
+
+def _unknown_key(node: Any, schema: type, prefix: str = "") -> str | None:
+    """The first key of ``node`` (a mapping) that the dataclass ``schema`` does not declare, or None.
+
+    OmegaConf merges a key added with Hydra's ``+`` into a structured config and ``to_object`` then drops
+    it, so ``+sim.durration=5`` would pass unnoticed; dict-typed fields (``scenario.params``, ...) are
+    free-form and checked by their owners."""
+    hints = typing.get_type_hints(schema)
+    for key in node:
+        if key not in hints:
+            return f"{prefix}{key}"
+        sub = node[key]
+        if dataclasses.is_dataclass(hints[key]) and hasattr(sub, "keys"):
+            found = _unknown_key(sub, hints[key], f"{prefix}{key}.")
+            if found:
+                return found
+    return None
 
 
 def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> ExperimentConfig:
     """A validated :class:`ExperimentConfig` from a dataclass, an OmegaConf object or a dict."""
     if not isinstance(cfg, ExperimentConfig):
+        unknown = _unknown_key(cfg, ExperimentConfig) if hasattr(cfg, "keys") else None
+        if unknown:
+            raise ConfigError(unknown, OmegaConf.select(OmegaConf.create(cfg) if isinstance(cfg, dict) else cfg, unknown),
+                              "a key of the schema (hsuav_torch.config.ExperimentConfig): no such key")
         try:
             merged = OmegaConf.merge(OmegaConf.structured(ExperimentConfig), cfg)
         except Exception as err:  # omegaconf's ValidationError / ConfigKeyError name the key
@@ -48,15 +74,15 @@ def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> Experimen
 def build(cfg: ExperimentConfig):
     """Plant, actuated plant, controller, scenario and nominal trim of a validated config."""
     dtype = DTYPES[cfg.sim.dtype]
+    ids = list(cfg.sim.env_ids) or None  # None: 0 .. B - 1
     vehicle = WingedCone(cfg.vehicle.preset, cfg.sim.batch_size,
                          UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution,
                                          {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), cfg.seed,
-                         cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype)
+                         cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
-    _check_commands(scenario, tr, cfg)
     act = ActuatorParams(**vars(cfg.actuator))
-    faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed)
+    faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed, ids)
     plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
@@ -64,38 +90,65 @@ def build(cfg: ExperimentConfig):
     return vehicle, plant, controller, scenario, tr
 
 
-def _check_commands(scenario, tr, cfg: ExperimentConfig) -> None:
-    """Commands of the whole scenario inside the flight envelope the controller can fly (ConfigError if not)."""
-    c = cfg.controller
-    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
-    limits = {"alpha_c": (math.radians(c.alpha_min_deg), math.radians(c.alpha_max_deg)),
-              "mu_c": (-math.radians(c.mu_max_deg), math.radians(c.mu_max_deg)),
-              "beta_c": (-math.radians(5.0), math.radians(5.0)), "gamma_c": (-math.radians(5.0), math.radians(5.0))}
-    n = max(2, round(duration / 0.05) + 1)
-    for i in range(n):
-        t = duration * i / (n - 1)
-        for name, v in scenario.commands(t, tr).items():
-            lo, hi = limits.get(name, (-math.inf, math.inf))
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError("scenario.params", dict(cfg.scenario.params),
-                                  f"commands inside the flight envelope: {name} = {math.degrees(v):.4g} deg at "
-                                  f"t = {t:.2f} s is outside [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg "
-                                  f"(controller.alpha_min_deg/alpha_max_deg, mu_max_deg; |beta|, |gamma| <= 5 deg)")
-
-
 def command_table(scenario, tr, times: list[float], like: Tensor) -> tuple[tuple[str, ...], Tensor]:
-    """The scenario's commands at ``times`` (s) as (names, table [len(times), n]) on ``like``'s device and dtype.
-
-    Evaluated once before the run, so that a controller period reads one row and runs no Python per command.
-    """
+    """The scenario's commands at ``times`` (s) as (names, table [len(times), n]) on ``like``'s device and dtype."""
     names = tuple(scenario.commands(times[0], tr))
     rows = [[float(c[n]) for n in names] for c in (scenario.commands(t, tr) for t in times)]
     return names, torch.tensor(rows, dtype=like.dtype, device=like.device)
 
 
+class CommandStream:
+    """The scenario's commands at every controller period k (t = k dt) of a run, ``stream[k]`` [n] (names in
+    ``names``), evaluated a chunk of periods at a time as the run reaches them, so that a controller period reads
+    one row and runs no Python per command, and a long run tabulates nothing up front.
+
+    Every row is checked against the flight envelope the controller can fly when it is evaluated
+    (:class:`ConfigError` naming ``scenario.params`` if not). The constructor checks the first ``check_periods``
+    periods (all of a run up to ~9 min of simulated time at 500 Hz), so that a bad scenario fails at start-up."""
+
+    def __init__(self, scenario, tr, cfg: ExperimentConfig, n_periods: int, like: Tensor, chunk: int = 4096,
+                 check_periods: int = 2**18) -> None:
+        self.scenario, self.tr, self.cfg, self.like, self.chunk = scenario, tr, cfg, like, chunk
+        self.dt, self.n_periods = cfg.controller.dt, n_periods
+        self.names = tuple(scenario.commands(0.0, tr))
+        c = cfg.controller
+        self.limits = {"alpha_c": (math.radians(c.alpha_min_deg), math.radians(c.alpha_max_deg)),
+                       "mu_c": (-math.radians(c.mu_max_deg), math.radians(c.mu_max_deg)),
+                       "beta_c": (-math.radians(5.0), math.radians(5.0)),
+                       "gamma_c": (-math.radians(5.0), math.radians(5.0))}
+        self._index, self._rows = -1, like.new_empty(0)
+        for i in range(min(n_periods, check_periods) // chunk + 1):
+            self._evaluate(i)
+
+    def __getitem__(self, k: int) -> Tensor:
+        if not 0 <= k < self.n_periods:
+            raise IndexError(f"controller period {k} outside [0, {self.n_periods})")
+        i = k // self.chunk
+        if i != self._index:
+            self._evaluate(i)
+        return self._rows[k - i * self.chunk]
+
+    def _evaluate(self, i: int) -> None:
+        ks = range(i * self.chunk, min((i + 1) * self.chunk, self.n_periods))
+        times = [k * self.dt for k in ks]
+        names, rows = command_table(self.scenario, self.tr, times, self.like)
+        lo = torch.tensor([self.limits.get(n, (-math.inf, math.inf))[0] for n in names], dtype=rows.dtype)
+        hi = torch.tensor([self.limits.get(n, (-math.inf, math.inf))[1] for n in names], dtype=rows.dtype)
+        cpu = rows.cpu()
+        bad = ~(torch.isfinite(cpu) & (cpu >= lo) & (cpu <= hi))
+        if bool(bad.any()):
+            r, j = (int(v) for v in torch.nonzero(bad)[0])
+            name, v, t = names[j], float(cpu[r, j]), times[r]
+            raise ConfigError("scenario.params", dict(self.cfg.scenario.params),
+                              f"commands inside the flight envelope: {name} = {math.degrees(v):.4g} deg at "
+                              f"t = {t:.3f} s is outside [{math.degrees(lo[j]):.4g}, {math.degrees(hi[j]):.4g}] deg "
+                              f"(controller.alpha_min_deg/alpha_max_deg, mu_max_deg; |beta|, |gamma| <= 5 deg)")
+        self._index, self._rows = i, rows
+
+
 def commands_from_row(names: tuple[str, ...], row: Tensor, mode: str, B: int) -> dict[str, Tensor]:
     """The controller's command dict (``V_c``, ``beta_c`` [B] and ``x2c`` [B, 3] or ``x1c`` [B, 2]) from one
-    row [n] of :func:`command_table`."""
+    row [n] of :class:`CommandStream`."""
     c = dict(zip(names, row.unbind(-1)))
     out = {"V_c": c["V_c"].expand(B), "beta_c": c["beta_c"].expand(B)}
     if mode == "attitude":
@@ -151,18 +204,19 @@ class ControllerPeriod:
 
     @classmethod
     def at_trim(cls, cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
-                times: list[float], telemetry: bool = True) -> tuple["ControllerPeriod", Tensor, Tensor]:
-        """(period, initial joint state [B, 17], command table [len(times), n]) for a run of ``scenario`` that starts
-        with every environment at the nominal trim ``tr``; resets the controller there."""
+                n_periods: int, telemetry: bool = True) -> tuple["ControllerPeriod", Tensor, CommandStream]:
+        """(period, initial joint state [B, 17], the commands of periods 0 .. n_periods - 1) for a run of ``scenario``
+        that starts with every environment at the nominal trim ``tr``; resets the controller there."""
         B, dev, dtype = cfg.sim.batch_size, plant.vehicle.device, plant.vehicle.dtype
         x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
         u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
         ctrl.reset(x0, u_trim)
         channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else (
             "gamma", "chi", "alpha", "beta", "mu", "V")
-        names, table = command_table(scenario, tr, times, x0)
-        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev), cfg, scenario.mode, names, u_trim, telemetry)
-        return period, plant.initial_state(x0, u_trim), table
+        commands = CommandStream(scenario, tr, cfg, n_periods, x0)
+        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev), cfg, scenario.mode, commands.names, u_trim,
+                     telemetry)
+        return period, plant.initial_state(x0, u_trim), commands
 
     def control(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
         """The controller's half of the period (no plant step): also what the run's last sample does."""
@@ -211,18 +265,26 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         ``signals`` decimated to ``sim.log_dt`` (x, u, u_cmd, references, z1/z2/z3, approximator
         outputs, weight norms, lyapunov, W3 of environment 0), ``metrics`` per environment (see
         :class:`~hsuav_torch.sim.metrics.StreamingMetrics`), ``info`` with wall time, env-steps, trim and
-        the divergence record of each diverged environment (time, reason, state).
+        the divergence record of each diverged environment (its index, time, reason, state, uncertainty
+        multipliers, and the overrides that rerun it alone).
+
+    Raises
+    ------
+    ConfigError
+        An invalid config, or a run that cannot fit the machine's memory (:func:`~hsuav_torch.sim.budget.check_memory`),
+        before anything is allocated.
     """
     cfg = as_experiment_config(cfg)
+    check_memory(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
+    ids = env_ids(cfg)
     faults = plant.faults
     B, dtc = cfg.sim.batch_size, cfg.controller.dt
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
-    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, [k * dtc for k in range(n_ctrl + 1)],
-                                                telemetry=rec is not None)
+    period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, n_ctrl + 1, telemetry=rec is not None)
     metrics = period.metrics
     run_period = compile_step(period, B) if cfg.sim.compile else period
     u_prev = period.u_trim.clone()
@@ -230,6 +292,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     interrupted = None
     start = time.perf_counter()
     k = 0
+    estimate_at = start + 5.0  # s of wall time after which the run's wall time is estimated and logged
     grad_mode = torch.no_grad() if cfg.sim.compile else torch.inference_mode()  # compiled graphs reject inference tensors
     with grad_mode, contextlib.ExitStack() as stance:
         try:
@@ -253,13 +316,17 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 vehicle.count_exits(out["exits"])
                 new = out["new"]
                 if bool(new.any()):
-                    for i in torch.nonzero(new).flatten().tolist():
-                        records.append({"env": i, "time_s": t + dtc, "reason": DIVERGENCE_REASONS[int(out["reason"][i])],
-                                        "state": dict(zip(STATE_NAMES, s[i, :12].double().tolist()))})
+                    records += [_divergence_record(vehicle, ids, i, t + dtc, int(out["reason"][i]), s[i, :12])
+                                for i in torch.nonzero(new).flatten().tolist()]
                     metrics.mark_diverged(new, t + dtc, out["reason"])
                 s, u_prev = out["s"], out["u_meas"]
                 if progress is not None and k % 500 == 0:
                     progress(k / n_ctrl)
+                if estimate_at and k % 50 == 0 and time.perf_counter() > estimate_at:
+                    rate = k / (time.perf_counter() - start)
+                    log.info("%d controller periods of %d in %.1f s: about %.3g s of wall time for the run",
+                             k, n_ctrl, time.perf_counter() - start, n_ctrl / rate)
+                    estimate_at = 0.0
         except KeyboardInterrupt as err:
             interrupted = err
     wall = time.perf_counter() - start
@@ -275,6 +342,16 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     if interrupted is not None:
         base.info["interrupted"] = True
     return base
+
+
+def _divergence_record(vehicle: WingedCone, ids: Sequence[int], i: int, t: float, reason: int, x: Tensor) -> dict:
+    """What metrics.json keeps of environment ``i`` (batch position) diverging at ``t`` (s) in state ``x`` [12]: its
+    index, time, reason, state, uncertainty multipliers and the overrides that rerun it alone."""
+    env = ids[i]
+    return {"env": env, "time_s": t, "reason": DIVERGENCE_REASONS[reason],
+            "state": dict(zip(STATE_NAMES, x.double().tolist())),
+            "multipliers": {n: float(m[i]) for n, m in vehicle.multipliers.items()},
+            "rerun": f"sim.env_ids=[{env}] sim.batch_size=1"}
 
 
 def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],

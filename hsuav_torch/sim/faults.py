@@ -3,17 +3,22 @@
 The plant sees the faulty surfaces (loss of effectiveness scales a surface's deflection, a bias adds
 to it, a stuck surface stops moving); the controller measures the actuator positions and a state
 corrupted by sensor bias and white noise; a moment disturbance adds to the body moments. Only the
-environments listed in ``FaultConfig.envs`` (all when empty) are affected.
+environments listed in ``FaultConfig.envs`` (all when empty) are affected. The noise of an environment is a
+counter-based draw (:mod:`hsuav_torch.counter_rng`) of (seed, environment index, time, channel), so an
+environment sees the same noise in a batch of any size.
 """
 
 from __future__ import annotations
 
 import math
+import zlib
+from typing import Sequence
 
 import torch
 from torch import Tensor
 
 from ..config import FaultConfig
+from ..counter_rng import normal
 from ..vehicle.dynamics import STATE_NAMES
 
 __all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
@@ -21,15 +26,21 @@ __all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
 SURFACES = ("left", "right", "rudder")
 SENSOR_CHANNELS = STATE_NAMES
 _ANGULAR = {"gamma", "chi", "alpha", "beta", "mu", "p", "q", "r"}
+_NOISE_STREAM = zlib.crc32(b"sensor_noise")
 
 
 class Faults:
-    """The faults of one run for a batch of B environments (see :class:`~hsuav_torch.config.FaultConfig`)."""
+    """The faults of one run for a batch of B environments (see :class:`~hsuav_torch.config.FaultConfig`).
 
-    def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device, seed: int) -> None:
+    ``env_ids`` are the environments' indices (default 0 .. B - 1), which ``FaultConfig.envs`` refer to."""
+
+    def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device, seed: int,
+                 env_ids: Sequence[int] | None = None) -> None:
         self.cfg = cfg
-        mask = torch.zeros(batch_size, dtype=torch.bool, device=device)
-        mask[list(cfg.envs) if cfg.envs else slice(None)] = True
+        ids = torch.arange(batch_size) if env_ids is None else torch.as_tensor(list(env_ids), dtype=torch.int64)
+        mask = torch.isin(ids, torch.as_tensor(list(cfg.envs), dtype=torch.int64)) if cfg.envs else \
+            torch.ones(batch_size, dtype=torch.bool)
+        mask = mask.to(device)
         m = mask.to(dtype).unsqueeze(-1)
         self.mask = mask
         eff = torch.tensor([cfg.effectiveness.get(s, 1.0) for s in SURFACES], dtype=dtype, device=device)
@@ -46,7 +57,9 @@ class Faults:
         sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         self.noise_std, self.sensor_bias = m * noise, m * sbias
         self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
-        self.generator = torch.Generator(device=device).manual_seed(int(seed) + 7919)
+        self.noise_keys = (int(seed), ids.to(device).unsqueeze(-1), _NOISE_STREAM,
+                           torch.arange(len(STATE_NAMES), device=device))
+        self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
         self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)
         self.has_disturbance = any(v != 0 for v in cfg.moment_amplitude)
 
@@ -57,6 +70,8 @@ class Faults:
 
     def update(self, t: float, surfaces: Tensor) -> None:
         """Activate the actuator faults at ``onset_time``; ``surfaces`` [B, 3] are the current positions (rad)."""
+        if self.has_sensor_faults:
+            self.time.fill_(t)
         if t < self.cfg.onset_time:
             return
         self.effectiveness, self.bias = self._effectiveness, self._bias
@@ -73,10 +88,12 @@ class Faults:
         return surfaces * self.effectiveness + self.bias if self.has_surface_faults else surfaces
 
     def measure(self, x: Tensor) -> Tensor:
-        """The controller's measurement of the state x [B, 12]: bias plus seeded white noise."""
+        """The controller's measurement of the state x [B, 12]: bias plus white noise, a draw of (seed, environment,
+        time of the last :meth:`update` to the microsecond, channel)."""
         if not self.has_sensor_faults:
             return x
-        noise = torch.randn(x.shape, generator=self.generator, dtype=x.dtype, device=x.device)
+        seed, ids, stream, channel = self.noise_keys
+        noise = normal(seed, ids, stream, (self.time * 1e6).round().to(torch.int64), channel, dtype=x.dtype)
         return x + self.sensor_bias + self.noise_std * noise
 
     def disturbance(self, t: float) -> Tensor | None:

@@ -24,6 +24,8 @@ import re
 import torch
 from torch import Tensor
 
+from .. import _checks
+from ..errors import ArgumentError
 from ..fast_path import add_all
 
 __all__ = [
@@ -370,9 +372,23 @@ def aero_coefficients(alpha: Tensor, beta: Tensor, mach: Tensor, delta_left: Ten
     dict of Tensor
         ``CL, CD, CY, Cl, Cm, Cn`` (dimensionless; moments about the mrc, Cl and Cn on span b,
         Cm on the mean aerodynamic chord), in the broadcast shape and dtype of the inputs.
+
+    Raises
+    ------
+    ArgumentError
+        An argument that is no real tensor or number, shapes that do not broadcast, or NaN or inf.
     """
-    tensors = torch.broadcast_tensors(*(torch.as_tensor(v) for v in
-                                        (alpha, beta, mach, delta_left, delta_right, delta_rudder)))
+    names = ("alpha", "beta", "mach", "delta_left", "delta_right", "delta_rudder")
+    values = [_checks.real_tensor(n, v, "a real tensor or number") for n, v in
+              zip(names, (alpha, beta, mach, delta_left, delta_right, delta_rudder))]
+    try:
+        torch.broadcast_shapes(*(v.shape for v in values))
+    except RuntimeError:
+        raise ArgumentError(", ".join(names), f"shapes {[tuple(v.shape) for v in values]}",
+                            "shapes that broadcast together") from None
+    for n, v in zip(names, values):
+        _checks.finite(n, v)
+    tensors = torch.broadcast_tensors(*values)
     dtype = functools.reduce(torch.promote_types, (t.dtype for t in tensors))
     if not dtype.is_floating_point:
         dtype = torch.get_default_dtype()

@@ -14,6 +14,7 @@ import math
 import torch
 from torch import Tensor
 
+from .. import _checks
 from ..errors import EnvelopeError
 
 __all__ = ["atmosphere", "H_MIN", "H_MAX", "G0"]
@@ -91,8 +92,9 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
     h : Tensor or float, any shape, m
         Geometric altitude above mean sea level, within [-5 km, 86 km].
     check : bool
-        Raise :class:`EnvelopeError` for altitudes outside [-5 km, 86 km] (a host sync; the plant's
-        hot path passes ``False`` and flags envelope exits itself).
+        Raise :class:`EnvelopeError` for altitudes outside [-5 km, 86 km] or not finite, and
+        :class:`~hsuav_torch.errors.ArgumentError` for an ``h`` that is no real tensor or number (a host
+        sync; the plant's hot path passes ``False`` and flags envelope exits itself).
 
     Returns
     -------
@@ -100,6 +102,8 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
         ``density`` (kg/m^3), ``temperature`` (kinetic, K), ``pressure`` (Pa),
         ``speed_of_sound`` (m/s).
     """
+    if check:
+        h = _checks.real_tensor("h", h, "a real tensor or number (m)", torch.get_default_dtype())
     h = torch.as_tensor(h, dtype=torch.get_default_dtype() if not torch.is_tensor(h) else None)
     if not h.is_floating_point():
         h = h.to(torch.get_default_dtype())

@@ -10,11 +10,12 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from ..errors import ConfigError
+from .. import _checks
+from ..errors import ArgumentError, ConfigError
 from ..fast_path import columns, stack_rows
 from . import aero as _aero
 from .atmosphere import G0, atmosphere
-from .presets import VehicleParams, get_preset
+from .presets import PRESETS, VehicleParams, get_preset
 from .propulsion import thrust_coefficient
 from .uncertainty import UncertaintySpec, sample_multipliers
 
@@ -24,6 +25,8 @@ STATE_NAMES = ("h", "x_north", "x_east", "V", "gamma", "chi", "alpha", "beta", "
 INPUT_NAMES = ("delta_e", "delta_a", "delta_r", "throttle")
 RAD2DEG = 180.0 / math.pi
 _COEFFS = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
+# The columns of each checked argument of the plant's methods (None: a vector [B]).
+_ARGUMENT_COLUMNS = {"x": STATE_NAMES, "u": INPUT_NAMES, "alpha": None, "mach": None}
 
 
 @dataclass(frozen=True)
@@ -93,12 +96,15 @@ class WingedCone:
     uncertainty : UncertaintySpec, dict or None
         Relative parameter uncertainty, drawn per environment from ``seed``.
     seed : int
+        With an environment's index, the only input of its draws (:func:`.uncertainty.sample_multipliers`).
+    env_ids : sequence of B ints, optional
+        The environments' indices (default 0 .. B - 1): ``env_ids=[24]`` is environment 24 of any batch.
     aero_corrections : bool or AeroCorrections
         ``True`` (default) applies :class:`AeroCorrections` () on top of the printed fits: clipping
         to the validity range and the Cm_dr artefact fix; zero-deflection offset removal is an
         option of :class:`AeroCorrections`. ``False`` gives exactly the printed fits.
     gravity : float, m/s^2 (9.80665, flat Earth).
-    device, dtype : where the batch lives (default CPU, float64).
+    device, dtype : where the batch lives (default CPU, float64; float32 is the only other dtype).
 
     Conventions
     -----------
@@ -106,6 +112,12 @@ class WingedCone:
     beta = 0 form of r x F): m = m_mrc + x_cg (L cos alpha + D sin alpha), n = n_mrc + x_cg Y, no
     roll transfer; x_cg > 0 aft. Side force C = qbar S C_Y acts along the wind y axis. Rate damping
     uses pb/2V, q cbar/2V, rb/2V with rates in rad/s. Thrust acts along body x through the c.g.
+
+    :meth:`step`, :meth:`derivatives`, :meth:`control_effectiveness` and :meth:`flag_validity` check their x and
+    u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
+    given as columns, the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
+    wrong type, shape, dtype or device, on batch sizes that do not broadcast with B, or on NaN or inf (a host
+    synchronisation).
 
     Sources
     -------
@@ -119,18 +131,29 @@ class WingedCone:
     def __init__(self, vehicle: str | VehicleParams = "light", batch_size: int = 1,
                  uncertainty: UncertaintySpec | dict | None = None, seed: int = 0,
                  aero_corrections: bool | AeroCorrections = True, gravity: float = G0,
-                 device: torch.device | str | None = None, dtype: torch.dtype = torch.float64) -> None:
+                 device: torch.device | str | None = None, dtype: torch.dtype = torch.float64,
+                 env_ids: Sequence[int] | None = None) -> None:
+        if not isinstance(vehicle, (str, VehicleParams)):
+            raise ConfigError("vehicle", vehicle, f"a preset name (one of {sorted(PRESETS)}) or a VehicleParams")
         self.vehicle = get_preset(vehicle) if isinstance(vehicle, str) else vehicle
-        if not isinstance(batch_size, int) or batch_size < 1:
+        if not _checks.is_integer(batch_size, 1):
             raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
+        if not (uncertainty is None or isinstance(uncertainty, (UncertaintySpec, dict))):
+            raise ConfigError("uncertainty", uncertainty, "an UncertaintySpec, a dict of relative ranges or None")
+        if not _checks.is_integer(seed, 0, 2**63):
+            raise ConfigError("seed", seed, "an integer in [0, 2**63)")
+        if not isinstance(aero_corrections, (bool, AeroCorrections)):
+            raise ConfigError("aero_corrections", aero_corrections, "a bool or an AeroCorrections")
+        if not _checks.is_real(gravity, lambda g: g > 0):
+            raise ConfigError("gravity", gravity, "a positive finite number (m/s^2)")
         if isinstance(uncertainty, dict):
             uncertainty = UncertaintySpec(ranges=dict(uncertainty))
-        self.batch_size, self.seed, self.uncertainty = batch_size, seed, uncertainty
+        self.batch_size, self.seed, self.uncertainty = int(batch_size), int(seed), uncertainty
         if isinstance(aero_corrections, bool):
             aero_corrections = AeroCorrections() if aero_corrections else AeroCorrections(False, False, False)
         self.aero_corrections, self.gravity = aero_corrections, float(gravity)
-        self.device, self.dtype = torch.device(device or "cpu"), dtype
-        self.multipliers = sample_multipliers(uncertainty, batch_size, seed, self.device, dtype)
+        self.device, self.dtype = _checks.device("device", device), _checks.float_dtype("dtype", dtype)
+        self.multipliers = sample_multipliers(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
         k, v = self.multipliers, self.vehicle
         self.mass = v.mass * k["mass"]
         self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]
@@ -145,7 +168,7 @@ class WingedCone:
     # --- construction helpers -------------------------------------------------------------------
     def nominal(self, batch_size: int | None = None) -> "WingedCone":
         """The same vehicle with every multiplier 1: the model the controller knows."""
-        return WingedCone(self.vehicle, batch_size or self.batch_size, None, self.seed,
+        return WingedCone(self.vehicle, self.batch_size if batch_size is None else batch_size, None, self.seed,
                           self.aero_corrections, self.gravity, self.device, self.dtype)
 
     def select(self, index: int | slice | Tensor) -> "WingedCone":
@@ -163,6 +186,14 @@ class WingedCone:
         """A zero state tensor [B, 12] on the plant's device and dtype."""
         return torch.zeros(self.batch_size, self.n_state, device=self.device, dtype=self.dtype)
 
+    def _check(self, exact: bool = False, sequence_ok: bool = True, **args: object) -> None:
+        """Check the call arguments ``args`` by name (x [N, 12], u [N, 4], alpha and mach [N]; where ``sequence_ok``
+        x and u also as their columns): the plant's dtype and device, finite values, batch sizes N that broadcast
+        with B (``exact``: each N is 1 or B). Raises :class:`ArgumentError`; a host synchronisation."""
+        sizes = {name: _checks.signal(name, v, _ARGUMENT_COLUMNS[name], self.dtype, self.device, sequence_ok)
+                 for name, v in args.items()}
+        _checks.batch(sizes, self.batch_size, exact)
+
     # --- aerodynamics -----------------------------------------------------------------------------
     def coefficients(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor], mach: Tensor
                      ) -> dict[str, Tensor]:
@@ -177,6 +208,8 @@ class WingedCone:
         -------
         dict of Tensor [B]: CL, CD, CY, Cl, Cm, Cn (about the mrc).
         """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u, mach=mach)
         x = columns(x)
         alpha, beta, V, p, q, r = x[6], x[7], x[3], x[9], x[10], x[11]
         a, m, (dl, dre, drud), _, _ = self._fit_arguments(alpha, mach, u)
@@ -215,6 +248,8 @@ class WingedCone:
             pitch, yaw moments about the c.g.), ``qbar`` (Pa), ``mach``, ``density`` (kg/m^3) and the
             coefficients ``CL, CD, CY, Cl, Cm, Cn``.
         """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
         x, u = columns(x), columns(u)
         atm = atmosphere(x[0], check=False)
         V, alpha = x[3], x[6]
@@ -252,8 +287,10 @@ class WingedCone:
         (or its columns).
 
         Includes the elevon lift at the given deflections, the corrections and the uncertainty multipliers;
-        used by the flight-path inversion of the controller (Newton on alpha).
+        used by the flight-path inversion of the controller (Newton on alpha). Checked when u is a tensor.
         """
+        if isinstance(u, Tensor):
+            self._check(alpha=alpha, mach=mach, u=u)
         a, m, d, a_in, _ = self._fit_arguments(alpha, mach, u)
         k = self.multipliers
         f = _aero.evaluate_fits(a, m, *d)
@@ -270,7 +307,8 @@ class WingedCone:
     def control_effectiveness(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
         """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4]
         (either also as its columns); the stacked :meth:`control_effectiveness_rows`."""
-        return stack_rows(self.control_effectiveness_rows(x, u))
+        self._check(x=x, u=u)
+        return stack_rows(self.control_effectiveness_rows(columns(x), columns(u)))
 
     def control_effectiveness_rows(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]
                                    ) -> tuple[tuple[Tensor, ...], ...]:
@@ -280,6 +318,8 @@ class WingedCone:
         pitch row qbar S [cbar dCm + x_cg (dCL cos alpha + dCD sin alpha)]/Iy, yaw row qbar S [b dCn + x_cg dCY]/Iz.
         A surface clipped at the fits' range has zero effectiveness, as in the plant.
         """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
         x = columns(x)
         atm = atmosphere(x[0], check=False)
         V, alpha = x[3], x[6]
@@ -311,15 +351,25 @@ class WingedCone:
         -------
         Tensor [B, 12]: dx/dt (m/s, m/s^2, rad/s, rad/s^2).
         """
-        return torch.stack(self.derivative_columns(x, u), dim=-1)
+        self._check(x=x, u=u)
+        return self._derivatives(x, u)
+
+    def _derivatives(self, x: Tensor, u: Tensor) -> Tensor:
+        """:meth:`derivatives` without the argument checks: the RK4 stages of :meth:`step` and trim's iterations."""
+        return torch.stack(self.derivative_columns(columns(x), columns(u)), dim=-1)
 
     def derivative_columns(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
         """:meth:`derivatives` as its 12 columns [B]; x, u as tensors or as their columns."""
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
+        x, u = columns(x), columns(u)
         return self.derivatives_from_forces(x, self.forces_moments(x, u))
 
     def derivatives_from_forces(self, x: Tensor | Sequence[Tensor], fm: dict[str, Tensor]) -> tuple[Tensor, ...]:
         """The 12 columns [B] of dx/dt from the state [B, 12] (or its columns) and the forces and moments of
-        :meth:`forces_moments`."""
+        :meth:`forces_moments`. x is checked when it is a tensor; ``fm`` is not."""
+        if isinstance(x, Tensor):
+            self._check(x=x)
         x = columns(x)
         V, gam, chi, alpha, beta, mu, p, q, r = x[3:]
         m, g = self.mass, self.gravity
@@ -352,6 +402,8 @@ class WingedCone:
     def outside_fit_range(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
         """Bool [B]: alpha outside [-1, 12] deg, any surface beyond 20 deg, or Mach outside [4, 24]; x [B, 12] and
         u [B, 4] as tensors or as their columns."""
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
         x, u = columns(x), columns(u)
         lo, hi = (math.radians(v) for v in _aero.ALPHA_RANGE_DEG)
         dmax = math.radians(_aero.DELTA_MAX_DEG)
@@ -362,7 +414,8 @@ class WingedCone:
 
     def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
         """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
-        self.count_exits(self.outside_fit_range(x, u), warn)
+        self._check(exact=True, x=x, u=u)
+        self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
 
     def count_exits(self, outside: Tensor, warn: bool = True) -> None:
         """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; warn the
@@ -377,9 +430,13 @@ class WingedCone:
                           f"environment in WingedCone.validity_exits", RuntimeWarning, stacklevel=2)
 
     def step(self, x: Tensor, u: Tensor, dt: float, warn: bool = True) -> Tensor:
-        """One fixed RK4 step of length ``dt`` (s) with ``u`` held (zero-order hold); x, u: [B, 12], [B, 4]."""
+        """One fixed RK4 step of length ``dt`` (s, a positive finite number) with ``u`` held (zero-order hold); x, u:
+        tensors [B, 12], [B, 4] (or batch 1)."""
         from ..sim.integrators import rk4_step
 
+        self._check(exact=True, sequence_ok=False, x=x, u=u)
+        if not _checks.is_real(dt, lambda v: v > 0):
+            raise ArgumentError("dt", _checks.describe(dt), "a positive finite number of seconds")
         with torch.inference_mode():
-            self.flag_validity(x, u, warn)
-            return rk4_step(self.derivatives, x, u, dt)
+            self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
+            return rk4_step(self._derivatives, x, u, dt)

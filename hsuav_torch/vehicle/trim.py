@@ -9,9 +9,10 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .. import _checks
 from ..errors import ConfigError, TrimError
 from . import aero as _aero
-from .atmosphere import atmosphere
+from .atmosphere import H_MAX, H_MIN, atmosphere
 from .dynamics import WingedCone, mix_elevons
 
 __all__ = ["trim", "TrimResult", "turn_body_rates", "pitch_trim_elevon"]
@@ -91,13 +92,13 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
     Parameters
     ----------
     plant : WingedCone or None (default: the nominal light vehicle, B = 1)
-    mach : float, Mach number (the speed is mach * a(altitude), US-1976)
-    altitude : float, m
-    gamma : float, rad, flight-path angle (0: level)
+    mach : float, Mach number in [4, 24], the range of the hypersonic fits (the speed is mach * a(altitude), US-1976)
+    altitude : float, m, in [-5 km, 86 km], the range of the US-1976 atmosphere
+    gamma : float, rad, flight-path angle (0: level; |gamma| < 30 deg)
     bank : float, rad, velocity bank mu (0: wings level; |bank| < 80 deg)
-    beta : float, rad, sideslip held (0: coordinated)
-    tol : float, convergence on the largest residual (SI units)
-    max_iter : int
+    beta : float, rad, sideslip held (0: coordinated; |beta| < 10 deg)
+    tol : float > 0, convergence on the largest residual (SI units)
+    max_iter : int >= 1
     check_validity : bool, raise if the trim lies outside the fits' validity range or the throttle limits
 
     Returns
@@ -106,17 +107,30 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
 
     Raises
     ------
+    ConfigError
+        An argument of the wrong type or outside the ranges above (the key names it: ``trim.tol``, ...).
     TrimError
         No convergence within ``max_iter`` (the message gives the worst residual and environment),
         or a trim outside alpha in [-1, 12] deg, |delta| <= 20 deg, throttle limits.
     """
-    plant = plant or WingedCone()
+    if not (plant is None or isinstance(plant, WingedCone)):
+        raise ConfigError("trim.plant", plant, "a WingedCone or None")
+    plant = WingedCone() if plant is None else plant
     for key, v, lim in (("trim.bank", bank, math.radians(80)), ("trim.gamma", gamma, math.radians(30)),
                         ("trim.beta", beta, math.radians(10))):
-        if not math.isfinite(v) or abs(v) >= lim:
+        if not _checks.is_real(v, lambda a: abs(a) < lim):
             raise ConfigError(key, v, f"a finite angle in rad with |value| < {lim:.4f}")
-    if not math.isfinite(mach) or mach <= 0:
-        raise ConfigError("trim.mach", mach, "a positive Mach number")
+    lo, hi = _aero.MACH_RANGE
+    if not _checks.is_real(mach, lambda m: lo <= m <= hi):
+        raise ConfigError("trim.mach", mach, f"a Mach number in [{lo:g}, {hi:g}], the range of the hypersonic fits")
+    if not _checks.is_real(altitude, lambda h: H_MIN <= h <= H_MAX):
+        raise ConfigError("trim.altitude", altitude, f"an altitude in [{H_MIN:.0f}, {H_MAX:.0f}] m (US-1976)")
+    if not _checks.is_real(tol, lambda t: t > 0):
+        raise ConfigError("trim.tol", tol, "a positive finite number")
+    if not _checks.is_integer(max_iter, 1):
+        raise ConfigError("trim.max_iter", max_iter, "an integer >= 1")
+    if not isinstance(check_validity, bool):
+        raise ConfigError("trim.check_validity", check_validity, "a bool")
     # Newton runs on an unclipped float64 copy: inside the fits' range it is the same model, and outside it
     # the solution stays well defined, so a trim beyond the range is reported as such, not as a failure.
     work = _unclipped_float64(plant)
@@ -129,7 +143,7 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
 
     def residual(zz: Tensor) -> Tensor:
         x, u = _state(work, zz, V, altitude, gamma, beta, bank)
-        dx = work.derivatives(x, u)
+        dx = work._derivatives(x, u)
         return torch.stack((dx[:, 3], dx[:, 4], dx[:, 5] - zz[:, 5], dx[:, 9], dx[:, 10], dx[:, 11]), dim=-1)
 
     eye = torch.eye(6, dtype=torch.float64, device=dev)
@@ -149,7 +163,7 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
         if float(residual(z).abs().max()) < tol:
             break
     x, u = _state(work, z, V, altitude, gamma, beta, bank)
-    dx = work.derivatives(x, u)
+    dx = work._derivatives(x, u)
     res = dx[:, [3, 4, 5, 6, 7, 8, 9, 10, 11]].clone()
     res[:, 2] -= z[:, 5]
     residuals = {name: res[:, i] for i, name in enumerate(RESIDUALS)}
@@ -222,7 +236,7 @@ def pitch_trim_elevon(plant: WingedCone, alpha: Tensor, mach: float = 15.0, alti
 
     def q_dot(d: Tensor) -> Tensor:
         u = torch.stack((d, torch.zeros_like(d), torch.zeros_like(d), torch.full_like(d, 0.3)), -1)
-        return rep.derivatives(x, u)[:, 10]
+        return rep._derivatives(x, u)[:, 10]
 
     for _ in range(max_iter):
         f, df = torch.func.jvp(q_dot, (de,), (torch.ones_like(de),))

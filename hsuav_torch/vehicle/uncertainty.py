@@ -2,18 +2,24 @@
 
 Every physical parameter and every aerodynamic coefficient group carries a multiplier
 ``k = 1 + r * xi`` per environment, with ``r`` the relative half-range (uniform) or standard
-deviation (normal) and ``xi`` drawn from a ``torch.Generator`` seeded by ``seed``. One batch is
-then a Monte-Carlo set; the nominal model (all k = 1) is what the controller knows.
+deviation (normal, truncated at 3 sigma). ``xi`` is a counter-based draw (:mod:`hsuav_torch.counter_rng`),
+a function of (seed, environment index, parameter name) alone: environment i is the same vehicle in a
+batch of any size, alone (``env_ids=[i]``) or on any device. One batch is then a Monte-Carlo set; the
+nominal model (all k = 1) is what the controller knows. Every multiplier is > 0 (r < 1 uniform, r < 1/3
+normal), except where ``overrides`` set one to 0 on purpose (a lost control surface).
 """
 
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import torch
 from torch import Tensor
 
+from ..counter_rng import normal, uniform
 from ..errors import ConfigError
 
 __all__ = ["AERO_GROUPS", "PHYSICAL_PARAMS", "UNCERTAIN_NAMES", "ALIASES", "UncertaintySpec", "sample_multipliers"]
@@ -33,6 +39,8 @@ ALIASES = {
     "forces": ("CL_basic", "CL_control", "CD_basic", "CD_control", "CY_basic", "CY_control"),
     "moments": tuple(g for g in AERO_GROUPS if g[:2] in ("Cl", "Cm", "Cn")),
 }
+# A zero or negative multiplier of these is no vehicle (division by the mass or an inertia).
+_POSITIVE = ("mass", "ixx", "iyy", "izz")
 
 
 @dataclass
@@ -62,16 +70,22 @@ class UncertaintySpec:
                 if name not in UNCERTAIN_NAMES and name not in ALIASES:
                     raise ConfigError(f"uncertainty.overrides.{env}.{name}", v,
                                       f"a name in {list(UNCERTAIN_NAMES)} or an alias in {list(ALIASES)}")
-                if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                     raise ConfigError(f"uncertainty.overrides.{env}.{name}", v, "a finite multiplier >= 0")
+                if v == 0 and set(ALIASES.get(name, (name,))) & set(_POSITIVE):
+                    raise ConfigError(f"uncertainty.overrides.{env}.{name}", v,
+                                      f"a multiplier > 0 (a zero {name} is no vehicle)")
         if self.distribution not in ("uniform", "normal"):
             raise ConfigError("uncertainty.distribution", self.distribution, "'uniform' or 'normal'")
         for k, v in self.ranges.items():
             if k not in UNCERTAIN_NAMES and k not in ALIASES:
                 raise ConfigError(f"uncertainty.ranges.{k}", v,
                                   f"a name in {list(UNCERTAIN_NAMES)} or an alias in {list(ALIASES)}")
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or not 0.0 <= v < 1.0:
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v < 1.0:
                 raise ConfigError(f"uncertainty.ranges.{k}", v, "a number in [0, 1)")
+            if self.distribution == "normal" and v >= 1.0 / 3.0:
+                raise ConfigError(f"uncertainty.ranges.{k}", v, "a standard deviation < 1/3 with distribution 'normal' "
+                                  "(draws are truncated at 3 sigma; a larger one gives multipliers <= 0)")
 
     def expanded(self) -> dict[str, float]:
         """Relative range per name of :data:`UNCERTAIN_NAMES` (aliases resolved, explicit names win)."""
@@ -86,37 +100,47 @@ class UncertaintySpec:
 
 
 def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
-                       device: torch.device | str | None = None, dtype: torch.dtype = torch.float64
-                       ) -> dict[str, Tensor]:
+                       device: torch.device | str | None = None, dtype: torch.dtype = torch.float64,
+                       env_ids: Sequence[int] | None = None) -> dict[str, Tensor]:
     """Draw one multiplier per environment for every name of :data:`UNCERTAIN_NAMES`.
 
     Parameters
     ----------
     spec : UncertaintySpec or None (None: every multiplier is 1)
     batch_size : int, B >= 1
-    seed : int, seeds a CPU ``torch.Generator``; draws do not depend on device or dtype.
+    seed : int in [0, 2**63), with the environment index and the parameter name the only inputs of a draw.
+    env_ids : the B environment indices (default 0 .. B - 1). ``overrides`` are keyed by environment index; with
+        explicit ``env_ids`` the overrides of the other environments of the set are left out (a rerun of one
+        environment keeps the set's overrides), without them an index >= B is an error.
 
     Returns
     -------
     dict of str to Tensor [B]
-        Multipliers in the order of :data:`UNCERTAIN_NAMES`; the draws of one name do not change
-        when the range of another changes.
+        Multipliers in the order of :data:`UNCERTAIN_NAMES`. The draw of (environment, name) does not
+        depend on the batch size, the other environments, the other names' ranges, the device or the dtype.
     """
     if batch_size < 1:
         raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
+    ids = torch.arange(batch_size, dtype=torch.int64) if env_ids is None else torch.as_tensor(list(env_ids),
+                                                                                               dtype=torch.int64)
+    if ids.shape != (batch_size,):
+        raise ConfigError("sim.env_ids", ids.tolist(), f"{batch_size} environment indices, one per environment")
     ranges = spec.expanded() if spec is not None else dict.fromkeys(UNCERTAIN_NAMES, 0.0)
-    gen = torch.Generator().manual_seed(int(seed))
     out = {}
     for name in UNCERTAIN_NAMES:
+        stream = zlib.crc32(name.encode())  # a stable key per name: adding a name changes no other draw
         if spec is not None and spec.distribution == "normal":
-            xi = torch.randn(batch_size, generator=gen, dtype=torch.float64).clamp(-3.0, 3.0)
+            xi = normal(int(seed), ids, stream).clamp(-3.0, 3.0)
         else:
-            xi = 2.0 * torch.rand(batch_size, generator=gen, dtype=torch.float64) - 1.0
+            xi = 2.0 * uniform(int(seed), ids, stream) - 1.0
         out[name] = (1.0 + ranges[name] * xi).to(device=device, dtype=dtype)
+    position = {int(e): i for i, e in enumerate(ids.tolist())}
     for env, values in (spec.overrides.items() if spec is not None else ()):
-        if not 0 <= env < batch_size:
+        if env not in position:
+            if env_ids is not None and env >= 0:
+                continue  # another environment of the Monte-Carlo set than the ones this run flies
             raise ConfigError(f"uncertainty.overrides.{env}", values, f"an environment index in [0, {batch_size})")
         for name, v in values.items():
             for target in ALIASES.get(name, (name,)):
-                out[target][env] = v
+                out[target][position[env]] = v
     return out
