@@ -70,16 +70,22 @@ def _seeded(seed: int) -> ExperimentConfig:
     return cfg
 
 
+def _start_long_run(out: Path, settle: float) -> subprocess.Popen:
+    """A 600 s run of the app writing to ``out``, ``settle`` s (wall) after it started simulating."""
+    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
+                             f"hydra.run.dir={out}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.time() + 120
+    while not (out / "config_resolved.json").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(settle)  # some simulated time
+    return proc
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_run_writes_partial_outputs(tmp_path: Path, sig: int) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
-                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    deadline = time.time() + 120
-    while not (tmp_path / "config_resolved.json").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(4.0)  # some simulated time
+    proc = _start_long_run(tmp_path, settle=4.0)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 128 + sig  # 130 for SIGINT, 143 for SIGTERM, as a process killed by the signal
@@ -95,13 +101,7 @@ def test_a_second_interrupt_while_writing_leaves_valid_files(tmp_path: Path) -> 
     130 with a complete metrics.json and only complete figures, no temporary file."""
     import matplotlib.pyplot as plt
 
-    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
-                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    deadline = time.time() + 120
-    while not (tmp_path / "config_resolved.json").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)
+    proc = _start_long_run(tmp_path, settle=2.0)
     proc.send_signal(signal.SIGINT)
     deadline = time.time() + 120
     while not (tmp_path / "metrics.json").exists() and time.time() < deadline:
