@@ -27,3 +27,7 @@ hydra:
     config:
       override_dirname:
         exclude_keys: [sim.device, sim.progress]
+  callbacks:
+    # Ctrl-C / SIGTERM on a sweep: every job stops after its current period and writes its partial results.
+    sweep_interrupt:
+      _target_: hsuav_torch.experiment.callbacks.SweepInterrupt

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import csv
+import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -60,6 +64,34 @@ def test_a_bad_job_does_not_abort_a_parallel_sweep(tmp_path: Path) -> None:
     pool, so the valid job finishes and keeps its results."""
     proc = _multirun(tmp_path / "sweep", "hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2", "sim.dt=0.002,-1")
     _one_good_one_failed(tmp_path / "sweep", proc, "sim.dt")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target, sig", [("group", signal.SIGINT), ("parent", signal.SIGTERM)])
+def test_an_interrupted_parallel_sweep_keeps_every_jobs_partial_results(tmp_path: Path, target: str, sig: int) -> None:
+    """Ctrl-C on a joblib sweep (the signal reaches the parent and its workers), or SIGTERM to the parent alone: the
+    two running jobs stop after their current period and write complete partial results, the third job is skipped,
+    and the sweep exits 1. Left to joblib, the parent would kill its workers while they write."""
+    sweep = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "-m", "hydra/launcher=joblib",
+                             "hydra.launcher.n_jobs=2", "seed=0,1,2", "sim.duration=600", "sim.progress=false",
+                             f"hydra.sweep.dir={sweep}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    deadline = time.time() + 180
+    while len(list(sweep.glob("*/config_resolved.json"))) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # some simulated time
+    os.killpg(proc.pid, sig) if target == "group" else proc.send_signal(sig)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, err[-3000:]
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert len(jobs) == 3
+    for job in jobs[:2]:
+        m = json.loads((job / "metrics.json").read_text())
+        assert m["partial"] is True and m["interrupted"] is True and 0 < m["t_end_s"] < 600
+        assert len(list((job / "figures").glob("*.png"))) == 11 and list((job / "tensorboard").iterdir())
+        assert not list(job.rglob("*.tmp-*"))
+    assert not (jobs[2] / "metrics.json").exists() and "not started" in (jobs[2] / "error.txt").read_text()
 
 
 @pytest.mark.slow

@@ -29,6 +29,7 @@ from ..config import ExperimentConfig
 from ..errors import HsuavError
 from ..sim.closed_loop import as_experiment_config, simulate
 from ..sim.result import SimResult
+from .callbacks import stop_marker
 from .figures import paper_figures
 from .outputs import prepare_run_dir, write_atomic, write_json
 from .provenance import provenance
@@ -128,11 +129,17 @@ def main(cfg: DictConfig) -> None:
     """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/).
 
     A failed job leaves ``error.txt`` (its traceback) and exits 1; in a multirun the other jobs go on and keep
-    their results. A job stopped by SIGINT or SIGTERM writes its partial results and exits 128 + the signal
-    number (130, 143), as a process killed by that signal would."""
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    with StopOnSignal() as stop:
+    their results. A run stopped by SIGINT or SIGTERM writes its partial results and exits 128 + the signal
+    number (130, 143), as a process killed by that signal would. In a multirun, the first signal asks every job
+    to stop (:class:`~hsuav_torch.experiment.callbacks.SweepInterrupt`): a running job writes its partial results
+    and fails with a :class:`JobError` that says so, a job not started yet is skipped, and the sweep exits 1."""
+    hc = HydraConfig.get()
+    out_dir = Path(hc.runtime.output_dir)
+    marker = stop_marker(hc.sweep.dir) if hc.mode == RunMode.MULTIRUN else None
+    with StopOnSignal(marker) as stop:
         try:
+            if marker is not None and marker.exists():
+                raise SweepStopped("not started: the sweep was asked to stop before this job began")
             summary = run_experiment(cfg, out_dir, stop.event)
         except KeyboardInterrupt:
             log.error("interrupted again while writing the outputs to %s: every file there is complete (metrics.json "
@@ -144,7 +151,10 @@ def main(cfg: DictConfig) -> None:
                 raise JobError(f"{type(err).__name__}: {err}") from err
             raise _picklable(err) from err
     if summary.get("interrupted"):
-        log.error("interrupted at t = %.3f s: partial results written to %s", summary["t_end_s"], out_dir)
+        message = f"interrupted at t = {summary['t_end_s']:.3f} s: partial results written to {out_dir}"
+        log.error(message)
+        if marker is not None:
+            raise JobError(message)  # a failed job of the sweep, which goes on to skip the jobs not started
         sys.exit(128 + (stop.signum or signal.SIGINT))
 
 
@@ -170,25 +180,48 @@ def _picklable(err: Exception) -> Exception:
         return RuntimeError(f"{type(err).__name__}: {err}")
 
 
+class SweepStopped(HsuavError):
+    """A job of a sweep that was asked to stop before the job began."""
+
+
 class StopOnSignal:
     """While active, the first SIGINT (Ctrl-C) or SIGTERM (a cluster's job kill) sets ``event``, which asks the run
     to stop after the current controller period: what was simulated is written out, marked partial. A second one
-    interrupts at once (KeyboardInterrupt). ``signum`` is the first signal received, or None."""
+    interrupts at once (KeyboardInterrupt). ``signum`` is the first signal received, or None.
 
-    def __init__(self) -> None:
-        self.event, self.signum = threading.Event(), None
+    With a sweep's stop ``marker`` (a multirun job), a signal also creates the marker, so that the sweep's other
+    jobs stop too, and the appearance of the marker (a signal to the sweep's parent or to another job) sets
+    ``event`` as a signal would; a thread looks for it every ``poll`` seconds."""
+
+    def __init__(self, marker: Path | None = None, poll: float = 0.5) -> None:
+        self.event, self.signum, self.marker, self.poll = threading.Event(), None, marker, poll
         self._previous: dict = {}
+        self._done = threading.Event()
 
     def __enter__(self) -> "StopOnSignal":
         self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        if self.marker is not None:
+            threading.Thread(target=self._watch, name="sweep-stop-marker", daemon=True).start()
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self._done.set()
         for s, handler in self._previous.items():
             signal.signal(s, handler)
 
+    def _watch(self) -> None:
+        while not self._done.wait(self.poll):
+            if self.marker.exists():
+                self.event.set()
+                return
+
     def _handle(self, signum: int, frame: object) -> None:
-        if self.event.is_set():
+        if self.event.is_set() and self.signum is not None:
             raise KeyboardInterrupt(f"signal {signum}")
         self.signum = signum
         self.event.set()
+        if self.marker is not None:
+            try:
+                self.marker.write_text(f"signal {signum}\n")
+            except OSError as err:
+                log.error("could not ask the sweep's other jobs to stop (%s): %s", self.marker, err)
