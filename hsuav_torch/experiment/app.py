@@ -1,6 +1,7 @@
 """The Hydra experiment app: ``python -m hsuav_torch.run`` (console script ``hsuav-run``).
 
-Config groups live in ``conf/``; the schema is :class:`hsuav_torch.config.ExperimentConfig`,
+Config groups live in ``hsuav_torch/conf/`` (``conf/`` at the top of the repository links to it; a wheel ships
+them as package data); the schema is :class:`hsuav_torch.config.ExperimentConfig`,
 registered in Hydra's ConfigStore as ``base_config``, so unknown keys and wrong types fail at
 composition and out-of-range values fail in :func:`hsuav_torch.config.validate`, before any
 simulation starts, with the key named.
@@ -39,7 +40,7 @@ from .tensorboard import TensorBoardLogger
 __all__ = ["main", "run_experiment", "write_outputs", "StopOnSignal", "JobError", "CONF_DIR"]
 
 log = logging.getLogger(__name__)
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")  # hsuav_torch/conf: package data, in a wheel too
 ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 
 

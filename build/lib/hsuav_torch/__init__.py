@@ -1,0 +1,25 @@
+"""hsuav_torch: neural-network adaptive flight control of the winged-cone hypersonic vehicle in PyTorch.
+
+The public surface: the plant (:func:`atmosphere`, :func:`aero_coefficients`, :class:`WingedCone`,
+:func:`trim`), its data (:class:`VehicleParams`, :class:`UncertaintySpec`, :class:`ActuatorParams`,
+:class:`AeroCorrections`), the approximators (:class:`RBF`, :class:`FullyTunedRBF`, :class:`MLP`,
+:class:`Zero`), the closed loop (:func:`simulate`, :class:`ExperimentConfig`, :class:`SimResult`)
+and the errors.
+"""
+
+from .approximators import MLP, RBF, FullyTunedRBF, Zero
+from .config import ExperimentConfig
+from .errors import ArgumentError, ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
+from .sim.closed_loop import simulate
+from .sim.result import SimResult
+from .vehicle import (ActuatorParams, AeroCorrections, TrimResult, UncertaintySpec, VehicleParams,
+                      WingedCone, aero_coefficients, atmosphere, trim)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "VehicleParams",
+    "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
+    "RBF", "FullyTunedRBF", "MLP", "Zero",
+    "HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError",
+]

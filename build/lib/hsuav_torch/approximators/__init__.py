@@ -1,0 +1,27 @@
+"""Neural approximators tuned by adaptive laws: a registry from config names to classes."""
+
+from __future__ import annotations
+
+from ..errors import ConfigError
+from .base import Approximator
+from .mlp import MLP
+from .rbf import RBF
+from .rbf_full import FullyTunedRBF
+from .zero import Zero
+
+__all__ = ["Approximator", "RBF", "FullyTunedRBF", "MLP", "Zero", "APPROXIMATORS", "get_approximator"]
+
+APPROXIMATORS: dict[str, type[Approximator]] = {
+    "rbf": RBF,
+    "rbf_full": FullyTunedRBF,
+    "mlp": MLP,
+    "none": Zero,
+}
+
+
+def get_approximator(name: str) -> type[Approximator]:
+    """The approximator class registered as ``name`` ("rbf", "rbf_full", "mlp", "none")."""
+    try:
+        return APPROXIMATORS[name]
+    except KeyError:
+        raise ConfigError("approximator.kind", name, f"one of {sorted(APPROXIMATORS)}") from None

@@ -1,0 +1,3 @@
+# Left elevon keeps 50 % of its effectiveness from 5 s on.
+onset_time: 5.0
+effectiveness: {left: 0.5}

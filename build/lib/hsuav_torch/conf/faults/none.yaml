@@ -1,0 +1,2 @@
+# No faults.
+envs: []

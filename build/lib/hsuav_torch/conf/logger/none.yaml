@@ -1,0 +1,4 @@
+# Only metrics.json (for large sweeps).
+tensorboard: false
+figures: false
+histograms: 50

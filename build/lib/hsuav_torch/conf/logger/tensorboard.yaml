@@ -1,0 +1,3 @@
+tensorboard: true
+figures: true
+histograms: 50

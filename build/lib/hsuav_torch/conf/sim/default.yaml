@@ -1,0 +1,17 @@
+dt: 0.002          # s, plant RK4 step
+duration: null     # s; null: the scenario's duration
+batch_size: 1
+device: cpu
+dtype: float64
+log_dt: 0.02       # s between logged samples (0: no trajectory logging)
+integrator: rk4
+compile: false     # fast path: torch.compile each controller period into one graph (docs/performance.md)
+progress: true     # tqdm bar when run in a terminal
+envelope:          # an environment leaving it counts as diverged: frozen, reported
+  alpha_max_deg: 30.0
+  beta_max_deg: 20.0
+  rate_max_rad_s: 3.0
+  mach_min: 2.0
+  mach_max: 30.0
+  altitude_min: 0.0
+  altitude_max: 86000.0

@@ -1,0 +1,2 @@
+ranges: {}
+distribution: uniform

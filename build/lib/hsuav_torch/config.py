@@ -1,0 +1,381 @@
+"""Structured configuration: the schema of every Hydra config group, with validation.
+
+The dataclasses are registered in Hydra's ConfigStore by :mod:`hsuav_torch.experiment.app`, so a
+typo or a wrong type is rejected at start-up with the key named; :func:`validate` checks ranges.
+Angles in configs are in degrees where the name says ``_deg``; everything else is SI.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from .errors import ConfigError
+
+__all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
+           "EnvelopeConfig",
+           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "FaultConfig", "LoggerConfig", "ExperimentConfig",
+           "validate", "env_ids"]
+
+
+@dataclass
+class LoopApproximatorConfig:
+    """Approximator of one backstepping step (see :mod:`hsuav_torch.approximators`).
+
+    ``inputs`` name the features X (see ``hsuav_torch.control.dsc.FEATURES``), each divided by its
+    ``scales`` entry (SI units, rad) so that X is O(1); the RBF centres lie on a grid over [-1, 1].
+    """
+
+    kind: str = "mlp"
+    inputs: list[str] = field(default_factory=lambda: ["alpha", "beta", "mu"])
+    scales: list[float] = field(default_factory=lambda: [0.035, 0.0175, 0.35])
+    hidden: int = 8
+    activation: str = "sigmoid"
+    init_scale: float = 0.5
+    centres_per_dim: int = 3
+    width: float = 1.0
+    gamma_w: float = 10.0
+    gamma_v: float = 1.0
+    gamma_c: float = 0.5
+    gamma_s: float = 0.1
+    sigma_w: float = 0.01
+    sigma_v: float = 0.01
+    sigma_c: float = 0.01
+    sigma_s: float = 0.01
+    modification: str = "sigma"
+    normalize: bool = False
+    freeze_on_saturation: bool = False
+    robust: bool = True
+    eta: float = 1.0
+    c0: float = 0.5
+
+
+def _loop1() -> LoopApproximatorConfig:
+    return LoopApproximatorConfig(inputs=["z_gamma", "z_chi", "alpha", "mu"], scales=[0.0035, 0.0035, 0.035, 0.35],
+                                  gamma_w=1.0, gamma_v=0.1, c0=0.5)
+
+
+def _loop3() -> LoopApproximatorConfig:
+    return LoopApproximatorConfig(inputs=["alpha", "beta", "delta_e"], scales=[0.035, 0.0175, 0.087], c0=2.0)
+
+
+@dataclass
+class ApproximatorConfig:
+    """One approximator per step: loop1 (flight path -> alpha_d, mu_d), loop2 (attitude), loop3 (rates)."""
+
+    name: str = "mlp"
+    loop1: LoopApproximatorConfig = field(default_factory=_loop1)
+    loop2: LoopApproximatorConfig = field(default_factory=LoopApproximatorConfig)
+    loop3: LoopApproximatorConfig = field(default_factory=_loop3)
+
+
+@dataclass
+class ControllerConfig:
+    """Dynamic surface backstepping controller (DESIGN.md s. 3).
+
+    Gains in 1/s; time constants in s. The paper's l1 = 11, l2 = 13 are read as k2, k3.
+    """
+
+    dt: float = 0.002  # controller period (s), a multiple of sim.dt
+    k1: float = 0.5
+    k2: float = 11.0
+    k3: float = 13.0
+    tau2: float = 0.02
+    tau3: float = 0.02
+    tau_delta: float = 2.0  # low-pass of the measured deflection in the alpha inversion
+    k_v: float = 0.5  # speed loop P gain (1/s)
+    k_vi: float = 0.05  # speed loop I gain (1/s^2)
+    prefilter_omega: float = 2.0  # rad/s, second-order command prefilter
+    prefilter_zeta: float = 1.0
+    alpha_min_deg: float = -1.0  # clip of alpha_d: the trimmable range
+    alpha_max_deg: float = 2.5
+    mu_max_deg: float = 30.0
+    newton_iterations: int = 3
+
+
+@dataclass
+class ScenarioConfig:
+    """A command scenario from :data:`hsuav_torch.sim.scenarios.SCENARIOS`, with its own parameters.
+
+    The scenario fixes the controller mode: ``attitude`` ([alpha, beta, mu] commands) or
+    ``flight_path`` ([gamma, chi] commands through step 1)."""
+
+    name: str = "manoeuvre"
+    mach: float = 15.0
+    altitude: float = 33_528.0
+    duration: float = 30.0
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class EnvelopeConfig:
+    """Where an environment counts as diverged; it is then frozen and reported (time, reason, state)."""
+
+    alpha_max_deg: float = 30.0
+    beta_max_deg: float = 20.0
+    rate_max_rad_s: float = 3.0
+    mach_min: float = 2.0
+    mach_max: float = 30.0
+    altitude_min: float = 0.0
+    altitude_max: float = 86_000.0
+
+
+@dataclass
+class SimConfig:
+    dt: float = 0.002  # plant step (s)
+    duration: float | None = None  # s, a multiple of controller.dt; None: the scenario's duration
+    batch_size: int = 1
+    # Environment indices of the batch (empty: 0 .. batch_size - 1). Every draw of environment i (its
+    # uncertainty multipliers, its sensor noise) is a function of (seed, i) alone, so sim.env_ids=[24]
+    # sim.batch_size=1 reruns environment 24 of a Monte-Carlo batch on its own (see its divergence record).
+    env_ids: list[int] = field(default_factory=list)
+    device: str = "cpu"
+    dtype: str = "float64"
+    log_dt: float = 0.02  # s between logged samples, a multiple of controller.dt; 0 disables trajectory logging
+    integrator: str = "rk4"
+    compile: bool = False  # fast path: one compiled graph per controller period; 1.5-3 min to compile on CPU (cached)
+    progress: bool = False
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+
+
+@dataclass
+class VehicleConfig:
+    preset: str = "light"
+    aero_corrections: bool = True
+
+
+@dataclass
+class UncertaintyConfig:
+    """Relative ranges per parameter group (see :class:`hsuav_torch.UncertaintySpec`), and explicit
+    multipliers for chosen environments (``overrides: {"3": {"Cm_control": 0.1}}``)."""
+
+    ranges: dict[str, float] = field(default_factory=dict)
+    distribution: str = "uniform"
+    overrides: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+@dataclass
+class ActuatorConfig:
+    tau: float = 0.018
+    max_deflection_deg: float = 20.0
+    max_rate_deg_s: float = 573.0
+
+
+@dataclass
+class FaultConfig:
+    """Faults and disturbances, applied to the environments ``envs`` (empty: every environment).
+
+    Surfaces are named ``left``, ``right`` (elevons) and ``rudder``; sensor channels by state name
+    (``alpha``, ``q``, ...; angles in deg, rates in deg/s, V in m/s, h in m).
+    """
+
+    envs: list[int] = field(default_factory=list)
+    onset_time: float = 5.0  # s, when the actuator faults (effectiveness, bias, stuck) start
+    effectiveness: dict[str, float] = field(default_factory=dict)  # surface -> remaining fraction (LOE)
+    bias_deg: dict[str, float] = field(default_factory=dict)  # surface -> deflection bias
+    stuck_surface: str = ""  # surface frozen from onset_time on
+    stuck_at_deg: float | None = None  # None: where it is at stuck_time
+    sensor_noise: dict[str, float] = field(default_factory=dict)  # channel -> white-noise std
+    sensor_bias: dict[str, float] = field(default_factory=dict)  # channel -> bias
+    moment_amplitude: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # N m (roll, pitch, yaw)
+    moment_shape: str = "gust"  # gust: one 1 - cos pulse of moment_length; sine: from moment_start on
+    moment_start: float = 5.0
+    moment_length: float = 2.0  # s, pulse length or sine period
+
+
+@dataclass
+class LoggerConfig:
+    """What a run writes besides metrics.json."""
+
+    tensorboard: bool = True
+    figures: bool = True
+    histograms: int = 50  # W3 histograms over the run
+
+
+@dataclass
+class ExperimentConfig:
+    seed: int = 0
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    approximator: ApproximatorConfig = field(default_factory=ApproximatorConfig)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def _finite(key: str, v: Any) -> None:
+    if isinstance(v, bool):
+        return
+    if isinstance(v, (int, float)) and not math.isfinite(v):
+        raise ConfigError(key, v, "a finite number")
+
+
+def _positive(key: str, v: Any) -> None:
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+        raise ConfigError(key, v, "a positive finite number")
+
+
+def validate(cfg: ExperimentConfig) -> None:
+    """Check every range of ``cfg``; raises :class:`ConfigError` naming the key, the value and the range."""
+    from .approximators import APPROXIMATORS
+    from .approximators.base import MODIFICATIONS
+    from .approximators.mlp import ACTIVATIONS
+    from .control.dsc import FEATURES
+    from .sim.integrators import INTEGRATORS
+    from .sim.scenarios import SCENARIOS, validate_params
+
+    def walk(prefix: str, obj: Any) -> None:
+        items = obj.__dict__.items() if hasattr(obj, "__dataclass_fields__") else (
+            obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ())
+        for k, v in items:
+            key = f"{prefix}.{k}" if prefix else str(k)
+            _finite(key, v)
+            walk(key, v)
+
+    walk("", cfg)
+    if not (isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and 0 <= cfg.seed < 2**63):
+        raise ConfigError("seed", cfg.seed, "an integer in [0, 2**63)")
+    c, s = cfg.controller, cfg.sim
+    for key in ("dt", "k1", "k2", "k3", "tau2", "tau3", "tau_delta", "k_v", "prefilter_omega", "prefilter_zeta"):
+        _positive(f"controller.{key}", getattr(c, key))
+    if c.k_vi < 0:
+        raise ConfigError("controller.k_vi", c.k_vi, "a number >= 0")
+    if not c.alpha_min_deg < c.alpha_max_deg:
+        raise ConfigError("controller.alpha_max_deg", c.alpha_max_deg, f"> controller.alpha_min_deg = {c.alpha_min_deg}")
+    if not 0 < c.mu_max_deg < 85:
+        raise ConfigError("controller.mu_max_deg", c.mu_max_deg, "in (0, 85) deg")
+    if cfg.logger.histograms < 1:
+        raise ConfigError("logger.histograms", cfg.logger.histograms, "an integer >= 1")
+    if not (isinstance(c.newton_iterations, int) and c.newton_iterations >= 1):
+        raise ConfigError("controller.newton_iterations", c.newton_iterations, "an integer >= 1")
+    _positive("sim.dt", s.dt)
+    ratio = c.dt / s.dt
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        raise ConfigError("controller.dt", c.dt, f"a positive integer multiple of sim.dt = {s.dt}")
+    for key, tau in (("controller.tau2", c.tau2), ("controller.tau3", c.tau3)):
+        if tau < s.dt:
+            raise ConfigError(key, tau, f">= sim.dt = {s.dt} s (a filter faster than the step is not resolved)")
+    if not (isinstance(s.batch_size, int) and s.batch_size >= 1):
+        raise ConfigError("sim.batch_size", s.batch_size, "an integer >= 1")
+    if s.dtype not in ("float32", "float64"):
+        raise ConfigError("sim.dtype", s.dtype, "'float32' or 'float64'")
+    if s.integrator not in INTEGRATORS:
+        raise ConfigError("sim.integrator", s.integrator, f"one of {sorted(INTEGRATORS)}")
+    e = s.envelope
+    for key in ("alpha_max_deg", "beta_max_deg", "rate_max_rad_s", "mach_min"):
+        _positive(f"sim.envelope.{key}", getattr(e, key))
+    if not e.mach_min < e.mach_max:
+        raise ConfigError("sim.envelope.mach_max", e.mach_max, f"> sim.envelope.mach_min = {e.mach_min}")
+    if not 0.0 <= e.altitude_min < e.altitude_max <= 86_000.0:
+        raise ConfigError("sim.envelope.altitude_max", e.altitude_max,
+                          f"in (sim.envelope.altitude_min = {e.altitude_min}, 86000] m (the US-1976 range)")
+    if s.log_dt < 0:
+        raise ConfigError("sim.log_dt", s.log_dt, "a number >= 0 (0: no trajectory logging)")
+    if s.duration is not None:
+        _positive("sim.duration", s.duration)
+    _positive("scenario.duration", cfg.scenario.duration)
+    for key, v in (("sim.duration", s.duration if s.duration is not None else cfg.scenario.duration),
+                   ("sim.log_dt", s.log_dt)):
+        n = v / c.dt
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):  # the run advances in whole controller periods
+            raise ConfigError(key if key != "sim.duration" or s.duration is not None else "scenario.duration", v,
+                              f"a multiple of controller.dt = {c.dt} s (the run advances in whole controller periods)")
+    if s.env_ids:
+        if len(s.env_ids) != s.batch_size:
+            raise ConfigError("sim.batch_size", s.batch_size, f"len(sim.env_ids) = {len(s.env_ids)}")
+        if any(not isinstance(i, int) or isinstance(i, bool) or i < 0 for i in s.env_ids) or \
+                len(set(s.env_ids)) != len(s.env_ids):
+            raise ConfigError("sim.env_ids", list(s.env_ids), "distinct environment indices >= 0")
+    if not (s.device == "cpu" or s.device.startswith("cuda")):
+        raise ConfigError("sim.device", s.device, "'cpu' or 'cuda[:N]'")
+    if s.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError("sim.device", s.device, "an available device (torch.cuda.is_available() is False)")
+    if cfg.scenario.name not in SCENARIOS:
+        raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}")
+    validate_params(cfg.scenario.name, cfg.scenario.params)
+    if not 4.0 <= cfg.scenario.mach <= 24.0:
+        raise ConfigError("scenario.mach", cfg.scenario.mach, "in [4, 24], the range of the hypersonic fits")
+    if not 0 <= cfg.scenario.altitude <= 80_000:
+        raise ConfigError("scenario.altitude", cfg.scenario.altitude, "in [0, 80000] m")
+    for k in cfg.uncertainty.overrides:
+        if not str(k).isdigit():
+            raise ConfigError(f"uncertainty.overrides.{k}", cfg.uncertainty.overrides[k], "an environment index key")
+    if cfg.uncertainty.distribution not in ("uniform", "normal"):
+        raise ConfigError("uncertainty.distribution", cfg.uncertainty.distribution, "'uniform' or 'normal'")
+    for loop in ("loop1", "loop2", "loop3"):
+        a: LoopApproximatorConfig = getattr(cfg.approximator, loop)
+        p = f"approximator.{loop}"
+        if a.kind not in APPROXIMATORS:
+            raise ConfigError(f"{p}.kind", a.kind, f"one of {sorted(APPROXIMATORS)}")
+        if a.modification not in MODIFICATIONS:
+            raise ConfigError(f"{p}.modification", a.modification, f"one of {list(MODIFICATIONS)}")
+        if a.activation not in ACTIVATIONS:
+            raise ConfigError(f"{p}.activation", a.activation, f"one of {list(ACTIVATIONS)}")
+        for name in a.inputs:
+            if name not in FEATURES:
+                raise ConfigError(f"{p}.inputs", name, f"feature names from {sorted(FEATURES)}")
+        if len(a.scales) != len(a.inputs) or not a.inputs:
+            raise ConfigError(f"{p}.scales", list(a.scales), f"{len(a.inputs)} positive scales, one per input")
+        for i, v in enumerate(a.scales):
+            _positive(f"{p}.scales[{i}]", v)
+        for key in ("gamma_w", "gamma_v", "gamma_c", "gamma_s", "eta", "width", "init_scale"):
+            _positive(f"{p}.{key}", getattr(a, key))
+        for key in ("sigma_w", "sigma_v", "sigma_c", "sigma_s", "c0"):
+            if getattr(a, key) < 0:
+                raise ConfigError(f"{p}.{key}", getattr(a, key), "a number >= 0")
+        for key in ("hidden", "centres_per_dim"):
+            if not (isinstance(getattr(a, key), int) and getattr(a, key) >= 1):
+                raise ConfigError(f"{p}.{key}", getattr(a, key), "an integer >= 1")
+    for key in ("tau", "max_deflection_deg", "max_rate_deg_s"):
+        _positive(f"actuator.{key}", getattr(cfg.actuator, key))
+    if cfg.actuator.max_deflection_deg > 20.0:  # Keshmiri 2005: the control-increment fits hold for |delta| <= 20 deg
+        raise ConfigError("actuator.max_deflection_deg", cfg.actuator.max_deflection_deg,
+                          "a limit <= 20 deg, the validity range of the control-increment fits")
+    _validate_faults(cfg)
+
+
+def env_ids(cfg: ExperimentConfig) -> Sequence[int]:
+    """The environment indices of a run: ``sim.env_ids``, or ``range(batch_size)`` (lazy: B may be huge)."""
+    return list(cfg.sim.env_ids) or range(cfg.sim.batch_size)
+
+
+def _validate_faults(cfg: ExperimentConfig) -> None:
+    from .sim.faults import SENSOR_CHANNELS, SURFACES
+
+    f = cfg.faults
+    ids = env_ids(cfg)
+    for i, env in enumerate(f.envs):
+        if not (isinstance(env, int) and env in ids):
+            where = f"[0, {cfg.sim.batch_size})" if not cfg.sim.env_ids else f"sim.env_ids = {ids}"
+            raise ConfigError(f"faults.envs[{i}]", env, f"an environment index of this run, in {where}")
+    for key, table, lo, hi in (("effectiveness", f.effectiveness, 0.0, 1.0), ("bias_deg", f.bias_deg, -20.0, 20.0)):
+        for name, v in table.items():
+            if name not in SURFACES:
+                raise ConfigError(f"faults.{key}.{name}", v, f"a surface in {list(SURFACES)}")
+            if not lo <= v <= hi:
+                raise ConfigError(f"faults.{key}.{name}", v, f"in [{lo}, {hi}]")
+    if f.stuck_surface and f.stuck_surface not in SURFACES:
+        raise ConfigError("faults.stuck_surface", f.stuck_surface, f"'' or a surface in {list(SURFACES)}")
+    if f.stuck_at_deg is not None and abs(f.stuck_at_deg) > cfg.actuator.max_deflection_deg:
+        raise ConfigError("faults.stuck_at_deg", f.stuck_at_deg, f"within +-{cfg.actuator.max_deflection_deg} deg")
+    for key, table in (("sensor_noise", f.sensor_noise), ("sensor_bias", f.sensor_bias)):
+        for name, v in table.items():
+            if name not in SENSOR_CHANNELS:
+                raise ConfigError(f"faults.{key}.{name}", v, f"a state name in {list(SENSOR_CHANNELS)}")
+            if key == "sensor_noise" and v < 0:
+                raise ConfigError(f"faults.{key}.{name}", v, "a standard deviation >= 0")
+    if len(f.moment_amplitude) != 3:
+        raise ConfigError("faults.moment_amplitude", list(f.moment_amplitude), "three moments [l, m, n] in N m")
+    if f.moment_shape not in ("gust", "sine"):
+        raise ConfigError("faults.moment_shape", f.moment_shape, "'gust' or 'sine'")
+    _positive("faults.moment_length", f.moment_length)
+    if f.onset_time < 0 or f.moment_start < 0:
+        raise ConfigError("faults.onset_time" if f.onset_time < 0 else "faults.moment_start",
+                          min(f.onset_time, f.moment_start), "a time >= 0 s")

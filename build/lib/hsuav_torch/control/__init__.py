@@ -1,0 +1,1 @@
+"""Control: command prefilter, dynamic-surface filters, the three-step backstepping controller."""

@@ -1,0 +1,327 @@
+"""Dynamic surface backstepping controller with adaptive neural approximators, batched (DESIGN.md s. 3).
+
+Step 1 (flight-path mode): [gamma, chi] errors -> desired path rates -> nominal nonaffine inversion
+(mu_d from the lift direction, alpha_d by Newton on the nominal lift) + N1 + r1 -> x_bar_2d, filtered
+by tau2. Step 2: x_bar_3d = b1^-1 (-k2 z2 - f2,nom + x2d_dot - N2 - r2), filtered by tau3.
+Step 3: u = u0 + b2,nom^-1 (-k3 z3 - f3,nom + x3d_dot - b1^T z2 - N3 - v3). A PI speed loop sets the
+throttle through the nominal thrust and drag. The nominal model is the plant with nominal
+parameters and every approximator adapts per environment.
+
+Vectors are computed as their columns [B] (:func:`hsuav_torch.fast_path.columns`) and small matrices as their
+entries row by row (:func:`hsuav_torch.fast_path.rows`): every operation of the step is then elementwise over the
+batch, which a compiled period fuses into few loops over B. Tensors [B, n] are formed only where an approximator
+reads them and for the telemetry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from typing import Any, Callable, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from ..approximators import Approximator, get_approximator
+from ..config import ControllerConfig, LoopApproximatorConfig
+from ..fast_path import add_all, columns, rows, stack_rows
+from ..vehicle.dynamics import WingedCone
+from ..vehicle.actuators import surfaces_beyond
+from ..vehicle.trim import TrimResult
+from .filters import FirstOrderFilter, SecondOrderPrefilter
+
+__all__ = ["DynamicSurfaceController", "FEATURES", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
+           "matvec", "transpose", "solve3", "solve3_columns", "throttle_for_thrust_coefficient"]
+
+Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
+Rows = tuple[Columns, ...]  # a matrix [B, n, k] as its entries [B], row by row
+
+
+def b1_rows(alpha: Tensor, beta: Tensor) -> Rows:
+    """b1 with [alpha, beta, mu]_dot = f2 + b1 [p, q, r] (DESIGN.md s. 1; det = -1/cos beta), as its entries [B];
+    alpha, beta: [B] (rad)."""
+    sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
+    tb, z, o = sb / cb, torch.zeros_like(alpha), torch.ones_like(alpha)
+    return (-ca * tb, o, -sa * tb), (sa, z, -ca), (ca / cb, z, sa / cb)
+
+
+def b1_inverse_rows(alpha: Tensor, beta: Tensor) -> Rows:
+    """Closed-form inverse of b1 (:func:`b1_rows`), as its entries [B]."""
+    sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
+    z, o = torch.zeros_like(alpha), torch.ones_like(alpha)
+    return (z, sa, ca * cb), (o, z, sb), (z, -ca, sa * cb)
+
+
+def b1_matrix(alpha: Tensor, beta: Tensor) -> Tensor:
+    """b1 [B, 3, 3] (:func:`b1_rows`)."""
+    return stack_rows(b1_rows(alpha, beta))
+
+
+def b1_inverse(alpha: Tensor, beta: Tensor) -> Tensor:
+    """b1^-1 [B, 3, 3] (:func:`b1_inverse_rows`)."""
+    return stack_rows(b1_inverse_rows(alpha, beta))
+
+
+def matvec(m: Rows, v: Sequence[Tensor]) -> Columns:
+    """m v from the entries of m [B, n, k] and the columns of v [B, k]: the n columns [B] of the product."""
+    return tuple(add_all(a * b for a, b in zip(row, v)) for row in m)
+
+
+def transpose(m: Rows) -> Rows:
+    """The entries of m^T, row by row."""
+    return tuple(zip(*m))
+
+
+def _cross(a: Columns, b: Columns) -> Columns:
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+def solve3_columns(a: Rows, b: Sequence[Tensor]) -> Columns:
+    """x with a x = b from the entries of a [B, 3, 3] and the columns of b [B, 3], in closed form (adjugate over
+    determinant), and 0 where a is singular or not finite. Elementwise, so it fuses with the rest of the step (no
+    batched LAPACK call)."""
+    r0, r1, r2 = a
+    c0, c1, c2 = _cross(r1, r2), _cross(r2, r0), _cross(r0, r1)  # the columns of adj(a)
+    det = add_all(p * q for p, q in zip(r0, c0))
+    safe = torch.where(det == 0, torch.ones_like(det), det)
+    x = tuple((c0[i] * b[0] + c1[i] * b[1] + c2[i] * b[2]) / safe for i in range(3))
+    ok = (det != 0) & torch.isfinite(add_all(x))
+    zero = torch.zeros_like(det)
+    return tuple(torch.where(ok, xi, zero) for xi in x)
+
+
+def solve3(a: Tensor, b: Tensor) -> Tensor:
+    """x [B, 3] with a x = b for a [B, 3, 3], b [B, 3] (:func:`solve3_columns`)."""
+    return torch.stack(solve3_columns(rows(a), b.unbind(-1)), -1)
+
+
+def throttle_for_thrust_coefficient(ct: Tensor) -> Tensor:
+    """Inverse of the Wang-Stengel C_T(phi) (:func:`~hsuav_torch.vehicle.propulsion.thrust_coefficient`)."""
+    return torch.where(ct < 0.02576, ct / 0.02576, (ct - 0.0224) / 0.00336)
+
+
+# Approximator input features: name -> f(context) [B]. Deviations from the nominal trim, in SI units. The context
+# holds the measured state "x", the deflections "u0" and the errors "z1", "z2" as their columns [B].
+FEATURES: dict[str, Callable[[dict], Tensor]] = {
+    "alpha": lambda c: c["x"][6] - c["trim_alpha"],
+    "beta": lambda c: c["x"][7],
+    "mu": lambda c: c["x"][8],
+    "p": lambda c: c["x"][9],
+    "q": lambda c: c["x"][10],
+    "r": lambda c: c["x"][11],
+    "V": lambda c: c["x"][3] - c["trim_V"],
+    "delta_e": lambda c: c["u0"][0] - c["trim_delta_e"],
+    "delta_a": lambda c: c["u0"][1],
+    "delta_r": lambda c: c["u0"][2],
+    "z_gamma": lambda c: c["z1"][0],
+    "z_chi": lambda c: c["z1"][1],
+    "z_alpha": lambda c: c["z2"][0],
+    "z_beta": lambda c: c["z2"][1],
+    "z_mu": lambda c: c["z2"][2],
+}
+
+
+def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type[Approximator], dict[str, Any]]:
+    """(class, constructor keyword arguments) of one loop's approximator: the config keys its kind takes."""
+    cls = get_approximator(cfg.kind)
+    kw = {k: v for k, v in asdict(cfg).items() if k not in ("kind", "inputs", "scales", "freeze_on_saturation")}
+    common = {"gamma_w", "sigma_w", "modification", "normalize", "eta", "c0", "robust"}
+    extra = {"mlp": {"hidden", "activation", "gamma_v", "sigma_v", "init_scale"},
+             "rbf": {"centres_per_dim", "width"},
+             "rbf_full": {"centres_per_dim", "width", "gamma_c", "sigma_c", "gamma_s", "sigma_s"},
+             "none": set()}[cfg.kind]
+    kw = {k: v for k, v in kw.items() if k in common | extra}
+    if cfg.kind == "mlp":
+        kw["seed"] = seed
+    return cls, kw
+
+
+def _build(cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
+           device: torch.device) -> Approximator:
+    cls, kw = approximator_arguments(cfg, seed)
+    return cls(len(cfg.inputs), n_out, batch, dtype=dtype, device=device, **kw)
+
+
+# Outputs of each backstepping step's approximator: loop1 -> (alpha_d, mu_d), loop2 -> x2, loop3 -> x3.
+LOOP_OUTPUTS = {"loop1": 2, "loop2": 3, "loop3": 3}
+
+
+class DynamicSurfaceController(nn.Module):
+    """The paper's controller for a batch of B environments.
+
+    Parameters
+    ----------
+    model : WingedCone with nominal parameters (multipliers 1) and batch B: what the controller knows.
+    cfg : ControllerConfig.  approximators : dict loop1/loop2/loop3 -> LoopApproximatorConfig.
+    mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
+    trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
+    max_deflection : rad, actuator position limit (for the saturation mask).
+    seed : int, seeds the MLP initial hidden weights.
+
+    Call :meth:`reset` with the initial measurement, then :meth:`step` once per controller period.
+    """
+
+    def __init__(self, model: WingedCone, cfg: ControllerConfig, approximators: dict[str, LoopApproximatorConfig],
+                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0) -> None:
+        super().__init__()
+        self.model, self.cfg = model, cfg
+        B, dt, dev = model.batch_size, model.dtype, model.device
+        self.loop_cfg = approximators
+        self.approx = nn.ModuleDict({
+            loop: _build(approximators[loop], n_out, B, seed + i, dt, dev)
+            for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items())
+        })
+        self._scales = {k: torch.tensor(list(c.scales), dtype=dt, device=dev) for k, c in approximators.items()}
+        self.max_deflection = float(max_deflection)
+        self.ctx = {"trim_alpha": trim.alpha.to(dev, dt), "trim_V": trim.x[:, 3].to(dev, dt),
+                    "trim_delta_e": trim.u[:, 0].to(dev, dt)}
+        if mode not in ("attitude", "flight_path"):
+            raise ValueError(f"controller mode {mode!r}: expected 'attitude' or 'flight_path'")
+        self.flight_path = mode == "flight_path"
+        self.prefilter = SecondOrderPrefilter(cfg.prefilter_omega, cfg.prefilter_zeta)
+        self.filter2 = FirstOrderFilter(cfg.tau2)
+        self.filter3 = FirstOrderFilter(cfg.tau3)
+        self.delta_bar = FirstOrderFilter(cfg.tau_delta)
+
+    def model_terms(self, x: Tensor | Sequence[Tensor], u0: Tensor | Sequence[Tensor]
+                    ) -> tuple[dict[str, Tensor], Columns, Rows]:
+        """Nominal forces and moments, the 12 columns [B] of the state derivative and the entries [B] of b2
+        (rows p, q, r; columns delta_e, delta_a, delta_r) at (x, u0), given as tensors or as their columns."""
+        fm = self.model.forces_moments(x, u0)
+        return fm, self.model.derivatives_from_forces(x, fm), self.model.control_effectiveness_rows(x, u0)
+
+    # --- setup --------------------------------------------------------------------------------------
+    def reset(self, x: Tensor, u0: Tensor) -> None:
+        """Initialise references at the measured state x [B, 12] and deflections u0 [B, 4]."""
+        xc = columns(x)
+        self.prefilter.reset(xc[4:6] if self.flight_path else xc[6:9])
+        self.filter2.x = self.filter3.x = None
+        self.delta_bar.x = tuple(c.clone() for c in columns(u0))
+        self.alpha_d = xc[6].clone()
+        self.mu_d = xc[8].clone()
+        self.v_int = torch.zeros_like(xc[3])
+
+    def features(self, loop: str, ctx: dict) -> Tensor:
+        """Scaled approximator input X [B, n_in] of ``loop``."""
+        cols = [FEATURES[name](ctx) for name in self.loop_cfg[loop].inputs]
+        return torch.stack(cols, dim=-1) / self._scales[loop]
+
+    # --- the control law -------------------------------------------------------------------------------
+    def _inversion(self, x: Columns, a: Columns, fm: dict[str, Tensor], u_bar: Columns) -> tuple[Tensor, Tensor]:
+        """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (DESIGN.md s. 3)."""
+        m, g, V, gam = self.model.mass, self.model.gravity, x[3], x[4]
+        y1 = m * V * a[0] + m * g * torch.cos(gam)
+        y2 = m * V * torch.cos(gam) * a[1]
+        mu_max = math.radians(self.cfg.mu_max_deg)
+        small = y1.abs() < 1e-3 * m * g  # near A -> 0 the bank is undefined: hold it
+        mu_d = torch.where(small, self.mu_d, torch.atan(y2 / torch.where(small, torch.ones_like(y1), y1)))
+        mu_d = mu_d.clamp(-mu_max, mu_max)
+        lift_needed = y1 / torch.cos(mu_d)  # signed: negative lift is allowed
+        qs, thrust, mach = fm["qbar"] * self.model.s_ref, fm["T"], fm["mach"]
+        alpha = self.alpha_d
+        for _ in range(self.cfg.newton_iterations):
+            cl, dcl = self.model.lift_coefficient(alpha, mach, u_bar)
+            f = qs * cl + thrust * torch.sin(alpha) - lift_needed
+            df = qs * dcl + thrust * torch.cos(alpha)
+            alpha = alpha - f / torch.where(df.abs() > 1e-9, df, torch.ones_like(df))
+        cl, _ = self.model.lift_coefficient(alpha, mach, u_bar)
+        resid = (qs * cl + thrust * torch.sin(alpha) - lift_needed).abs()
+        ok = torch.isfinite(alpha) & (resid < 1e-6 * m * g + 1e-3 * lift_needed.abs())
+        alpha = torch.where(ok, alpha, self.alpha_d)  # fall back to the previous value
+        alpha = alpha.clamp(math.radians(self.cfg.alpha_min_deg), math.radians(self.cfg.alpha_max_deg))
+        return alpha, mu_d
+
+    def step(self, x: Tensor, u0: Tensor, cmd: dict[str, Tensor], dt: float) -> tuple[Tensor, dict[str, Tensor]]:
+        """One controller period.
+
+        Parameters
+        ----------
+        x : Tensor [B, 12], measured state.  u0 : Tensor [B, 4], measured actuator outputs.
+        cmd : dict with ``x2c`` [B, 3] (alpha, beta, mu commands, rad; attitude mode) or ``x1c`` [B, 2]
+            (gamma, chi, rad) and ``beta_c`` [B] (flight-path mode), and ``V_c`` [B] (m/s).
+        dt : float, controller period (s).
+
+        Returns
+        -------
+        u_cmd : Tensor [B, 4], actuator commands [de, da, dr (rad), phi].
+        telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3 [B, n], approximator outputs, b2
+            [B, 3, 3], ...).
+        """
+        c, model = self.cfg, self.model
+        xc, uc = columns(x), columns(u0)
+        x2, x3 = xc[6:9], xc[9:12]
+        fm, dx, b2 = self.model_terms(xc, uc)
+        b1 = b1_rows(xc[6], xc[7])
+        u_bar, _ = self.delta_bar.output(uc)
+        ctx = {**self.ctx, "x": xc, "u0": uc, "z1": (torch.zeros_like(xc[0]),) * 2}
+        tel: dict[str, Tensor] = {}
+        if self.flight_path:
+            ref1, ref1_dot = self.prefilter.x, self.prefilter.v
+            z1 = (xc[4] - ref1[0], torch.remainder(xc[5] - ref1[1] + math.pi, 2 * math.pi) - math.pi)
+            ctx["z1"] = z1
+            a = tuple(rd - c.k1 * z for rd, z in zip(ref1_dot, z1))
+            alpha_d, mu_d = self._inversion(xc, a, fm, u_bar)
+            self.alpha_d, self.mu_d = alpha_d, mu_d
+            X1, z1_t = self.features("loop1", ctx), torch.stack(z1, -1)
+            minus_z1 = -z1_t
+            n1 = self.approx["loop1"](X1)
+            r1 = self.approx["loop1"].robust(X1, minus_z1)  # eq. 15: r1 = -z1 (...)/eta
+            x2_bar = (alpha_d + n1[:, 0] + r1[:, 0], cmd["beta_c"], mu_d + n1[:, 1] + r1[:, 1])
+            x2d, x2d_dot = self.filter2.output(x2_bar)
+            tel.update(ref1=torch.stack(ref1, -1), ref1_dot=torch.stack(ref1_dot, -1), z1=z1_t, N1=n1, r1=r1,
+                       x2_bar=torch.stack(x2_bar, -1))
+            self.approx["loop1"].adapt(X1, minus_z1, dt)  # eq. 16: W1_dot = Gamma (-S z1 - sigma W1)
+        else:
+            x2d, x2d_dot = self.prefilter.x, self.prefilter.v
+        z2 = tuple(a - b for a, b in zip(x2, x2d))
+        ctx["z2"] = z2
+        f2 = tuple(d - bx for d, bx in zip(dx[6:9], matvec(b1, x3)))
+        X2, z2_t = self.features("loop2", ctx), torch.stack(z2, -1)
+        n2, r2 = self.approx["loop2"](X2), self.approx["loop2"].robust(X2, z2_t)
+        x3_bar = matvec(b1_inverse_rows(xc[6], xc[7]), tuple(
+            -c.k2 * z - f + xd - n - r for z, f, xd, n, r in zip(z2, f2, x2d_dot, n2.unbind(-1), r2.unbind(-1))))
+        x3d, x3d_dot = self.filter3.output(x3_bar)
+        z3 = tuple(a - b for a, b in zip(x3, x3d))
+        X3, z3_t = self.features("loop3", ctx), torch.stack(z3, -1)
+        n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3_t)
+        rhs = tuple(-c.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
+            z3, dx[9:12], x3d_dot, matvec(transpose(b1), z2), n3.unbind(-1), v3.unbind(-1)))
+        surfaces = tuple(u + du for u, du in zip(uc[:3], solve3_columns(b2, rhs)))
+        # Speed: PI through the nominal thrust and drag, V_dot = (T cos a cos b - D)/m - g sin gamma.
+        zv = xc[3] - cmd["V_c"]
+        v_dot_d = -c.k_v * zv - c.k_vi * self.v_int
+        thrust_d = (fm["D"] + model.mass * (v_dot_d + model.gravity * torch.sin(xc[4]))) / (
+            torch.cos(xc[6]) * torch.cos(xc[7]))
+        phi_c = throttle_for_thrust_coefficient(thrust_d / (fm["qbar"] * model.s_ref))
+        u_cmd = torch.stack((*surfaces, phi_c), -1)
+        # Adaptation, frozen per environment while a surface saturates if so configured.
+        sat = self._saturated(surfaces)
+        for loop, X, z in (("loop2", X2, z2_t), ("loop3", X3, z3_t)):
+            active = ~sat if self.loop_cfg[loop].freeze_on_saturation else None
+            self.approx[loop].adapt(X, z, dt, active)
+        # Advance the filters and the integrator over the period.
+        if self.flight_path:
+            self.filter2.advance(x2_bar, dt)
+            self.prefilter.advance(cmd["x1c"].unbind(-1), dt)
+        else:
+            self.prefilter.advance(cmd["x2c"].unbind(-1), dt)
+        self.filter3.advance(x3_bar, dt)
+        self.delta_bar.advance(uc, dt)
+        self.v_int = self.v_int + zv * dt
+        tel.update(x2d=torch.stack(x2d, -1), x2d_dot=torch.stack(x2d_dot, -1), z2=z2_t, x3d=torch.stack(x3d, -1),
+                   z3=z3_t, N2=n2, r2=r2, N3=n3, v3=v3, saturated=sat, b2=stack_rows(b2))
+        return u_cmd, tel
+
+    def _saturated(self, surfaces: Sequence[Tensor]) -> Tensor:
+        """Bool [B]: any physical surface command beyond the position limit (commands as columns [B])."""
+        left, right, rudder = surfaces_beyond(surfaces, self.max_deflection).unbind(-1)
+        return left | right | rudder
+
+    def lyapunov(self, tel: dict[str, Tensor]) -> Tensor:
+        """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W)."""
+        v = 0.5 * (tel["z2"].pow(2).sum(-1) + tel["z3"].pow(2).sum(-1))
+        if "z1" in tel:
+            v = v + 0.5 * tel["z1"].pow(2).sum(-1)
+        for a in self.approx.values():
+            v = v + a.lyapunov_weights()
+        return v

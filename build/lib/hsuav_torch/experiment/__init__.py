@@ -1,0 +1,1 @@
+"""The experiment layer: Hydra app, provenance, TensorBoard logging and figures."""

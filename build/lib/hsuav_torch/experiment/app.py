@@ -1,0 +1,228 @@
+"""The Hydra experiment app: ``python -m hsuav_torch.run`` (console script ``hsuav-run``).
+
+Config groups live in ``hsuav_torch/conf/`` (``conf/`` at the top of the repository links to it; a wheel ships
+them as package data); the schema is :class:`hsuav_torch.config.ExperimentConfig`,
+registered in Hydra's ConfigStore as ``base_config``, so unknown keys and wrong types fail at
+composition and out-of-range values fail in :func:`hsuav_torch.config.validate`, before any
+simulation starts, with the key named.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import pickle
+import signal
+import sys
+import threading
+import traceback
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import CompactHydraException
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
+
+from ..config import ExperimentConfig
+from ..errors import HsuavError
+from ..sim.closed_loop import as_experiment_config, simulate
+from ..sim.result import SimResult
+from .callbacks import stop_marker
+from .figures import paper_figures
+from .outputs import prepare_run_dir, write_atomic, write_json
+from .provenance import provenance
+from .report import summarize
+from .tensorboard import TensorBoardLogger
+
+__all__ = ["main", "run_experiment", "write_outputs", "StopOnSignal", "JobError", "CONF_DIR"]
+
+log = logging.getLogger(__name__)
+CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")  # hsuav_torch/conf: package data, in a wheel too
+ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
+
+
+def _hparams(cfg: ExperimentConfig) -> dict:
+    a = cfg.approximator
+    return {"approximator": a.name, "loop1": a.loop1.kind, "loop2": a.loop2.kind, "loop3": a.loop3.kind,
+            "scenario": cfg.scenario.name, "seed": cfg.seed, "batch_size": cfg.sim.batch_size,
+            "k2": cfg.controller.k2, "k3": cfg.controller.k3, "tau2": cfg.controller.tau2,
+            "tau3": cfg.controller.tau3, "gamma_w3": a.loop3.gamma_w, "sigma_w3": a.loop3.sigma_w,
+            "robust3": a.loop3.robust, "modification3": a.loop3.modification,
+            "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}
+
+
+def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: threading.Event | None = None) -> dict:
+    """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
+
+    The outputs of an earlier run in ``out_dir`` are removed first and the directory is checked to be writable,
+    before the config is validated and anything is simulated. metrics.json is written first, then the figures, then
+    the events, each file atomically. ``stop`` (optional) ends the simulation early when set (see
+    :func:`~hsuav_torch.sim.closed_loop.simulate`); the outputs are then written for what was simulated. Returns
+    the metrics.json content.
+    """
+    removed = prepare_run_dir(out_dir)
+    if removed:
+        log.info("removed the outputs of an earlier run in %s: %s", out_dir, ", ".join(removed))
+    cfg = as_experiment_config(cfg)
+    torch.manual_seed(cfg.seed)
+    resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    write_json(out_dir / "config_resolved.json", resolved)
+    progress = None
+    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    if cfg.sim.progress and sys.stderr.isatty() and not multirun and duration >= 5.0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=100, desc="simulating", unit="%")
+
+        def progress(frac: float) -> None:
+            bar.n = round(100 * frac)
+            bar.refresh()
+
+    result = simulate(cfg, progress=progress, stop=stop)
+    if progress is not None:
+        progress(result.info["t_end_s"] / duration)
+        bar.close()
+    summary = write_outputs(cfg, result, resolved, out_dir)
+    alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
+    log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
+             summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
+    return summary
+
+
+def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path) -> dict:
+    """metrics.json (first), the figures, then the TensorBoard events of a finished or stopped run; returns the
+    metrics.json content. ``resolved`` is the resolved config as a plain dict."""
+    summary = summarize(result, cfg.sim.batch_size)
+    summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
+                   config=resolved, provenance=provenance(),
+                   overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
+    write_json(out_dir / "metrics.json", summary)
+    title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
+             f"seed={cfg.seed}, env 0")
+    figs = {}
+    if cfg.logger.figures and result.time.numel():
+        figs = paper_figures(result, out_dir / "figures", title=title)
+    if cfg.logger.tensorboard:
+        tb = TensorBoardLogger(out_dir / "tensorboard")
+        if result.time.numel():
+            tb.log_signals(result)
+            tb.log_weights(result, cfg.logger.histograms)
+        tb.log_metric_stats(summary)
+        tb.log_hparams(_hparams(cfg), summary)
+        for tag, path in figs.items():
+            tb.log_figure_png(tag, path)
+        tb.close()
+    return summary
+
+
+class JobError(CompactHydraException):
+    """A job that failed on a known error (an invalid config, a run that cannot fit, an unwritable directory):
+    Hydra prints its one-line message, without a traceback unless ``HYDRA_FULL_ERROR=1``. It carries only its
+    message, so it crosses the process boundary of the joblib and submitit launchers."""
+
+
+@hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point: outputs go to the Hydra run directory (runs/<date>/<time>/).
+
+    A failed job leaves ``error.txt`` (its traceback) and exits 1; in a multirun the other jobs go on and keep
+    their results. A run stopped by SIGINT or SIGTERM writes its partial results and exits 128 + the signal
+    number (130, 143), as a process killed by that signal would. In a multirun, the first signal asks every job
+    to stop (:class:`~hsuav_torch.experiment.callbacks.SweepInterrupt`): a running job writes its partial results
+    and fails with a :class:`JobError` that says so, a job not started yet is skipped, and the sweep exits 1."""
+    hc = HydraConfig.get()
+    out_dir = Path(hc.runtime.output_dir)
+    marker = stop_marker(hc.sweep.dir) if hc.mode == RunMode.MULTIRUN else None
+    with StopOnSignal(marker) as stop:
+        try:
+            if marker is not None and marker.exists():
+                raise SweepStopped("not started: the sweep was asked to stop before this job began")
+            summary = run_experiment(cfg, out_dir, stop.event)
+        except KeyboardInterrupt:
+            log.error("interrupted again while writing the outputs to %s: every file there is complete (metrics.json "
+                      "is written first), the ones not reached are missing", out_dir)
+            sys.exit(128 + (stop.signum or signal.SIGINT))
+        except Exception as err:
+            _record_failure(out_dir, err)
+            if isinstance(err, HsuavError):
+                raise JobError(f"{type(err).__name__}: {err}") from err
+            raise _picklable(err) from err
+    if summary.get("interrupted"):
+        message = f"interrupted at t = {summary['t_end_s']:.3f} s: partial results written to {out_dir}"
+        log.error(message)
+        if marker is not None:
+            raise JobError(message)  # a failed job of the sweep, which goes on to skip the jobs not started
+        sys.exit(128 + (stop.signum or signal.SIGINT))
+
+
+def _record_failure(out_dir: Path, err: BaseException) -> None:
+    """error.txt (the traceback) for the comparison tool; the one-line reason in a multirun job's log (a single run's
+    is printed by Hydra)."""
+    text = "".join(traceback.format_exception(err))
+    try:
+        write_atomic(out_dir / "error.txt", lambda tmp: tmp.write_text(text))
+    except OSError as io:
+        log.error("could not write %s: %s", out_dir / "error.txt", io)
+    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    log.log(logging.ERROR if multirun else logging.DEBUG, "%s: %s", type(err).__name__, err)
+
+
+def _picklable(err: Exception) -> Exception:
+    """``err`` itself if it survives pickling (what a parallel launcher does with a job's result), else a
+    RuntimeError with its type and message: an exception that cannot be rebuilt would break the whole sweep."""
+    try:
+        pickle.loads(pickle.dumps(err))
+        return err
+    except Exception:
+        return RuntimeError(f"{type(err).__name__}: {err}")
+
+
+class SweepStopped(HsuavError):
+    """A job of a sweep that was asked to stop before the job began."""
+
+
+class StopOnSignal:
+    """While active, the first SIGINT (Ctrl-C) or SIGTERM (a cluster's job kill) sets ``event``, which asks the run
+    to stop after the current controller period: what was simulated is written out, marked partial. A second one
+    interrupts at once (KeyboardInterrupt). ``signum`` is the first signal received, or None.
+
+    With a sweep's stop ``marker`` (a multirun job), a signal also creates the marker, so that the sweep's other
+    jobs stop too, and the appearance of the marker (a signal to the sweep's parent or to another job) sets
+    ``event`` as a signal would; a thread looks for it every ``poll`` seconds."""
+
+    def __init__(self, marker: Path | None = None, poll: float = 0.5) -> None:
+        self.event, self.signum, self.marker, self.poll = threading.Event(), None, marker, poll
+        self._previous: dict = {}
+        self._done = threading.Event()
+
+    def __enter__(self) -> "StopOnSignal":
+        self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        if self.marker is not None:
+            threading.Thread(target=self._watch, name="sweep-stop-marker", daemon=True).start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+    def _watch(self) -> None:
+        while not self._done.wait(self.poll):
+            if self.marker.exists():
+                self.event.set()
+                return
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.event.is_set() and self.signum is not None:
+            raise KeyboardInterrupt(f"signal {signum}")
+        self.signum = signum
+        self.event.set()
+        if self.marker is not None:
+            try:
+                self.marker.write_text(f"signal {signum}\n")
+            except OSError as err:
+                log.error("could not ask the sweep's other jobs to stop (%s): %s", self.marker, err)

@@ -1,0 +1,174 @@
+"""Figures of a run as PNG files (matplotlib, Agg backend), labelled with units.
+
+:func:`paper_figures` writes the paper's Figs. 1-7 (gamma/theta, p, alpha, beta, q, r tracking with
+command and reference, and the W3 weights), plus bank, tracking errors and control surfaces.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..sim.result import SimResult  # noqa: E402
+from .outputs import write_atomic  # noqa: E402
+
+__all__ = ["paper_figures", "plot_states", "plot_controls", "plot_comparison"]
+
+_DEG = 180.0 / math.pi
+_LABELS = {
+    "gamma": ("flight-path angle γ (the paper's θ)", "deg"), "chi": ("heading χ", "deg"),
+    "alpha": ("angle of attack α", "deg"), "beta": ("sideslip β", "deg"), "mu": ("velocity bank μ", "deg"),
+    "p": ("roll rate p", "deg/s"), "q": ("pitch rate q", "deg/s"), "r": ("yaw rate r", "deg/s"),
+}
+_STATE_AXES = {
+    "h": ("altitude h", "km", 1e-3), "V": ("speed V", "m/s", 1.0), "gamma": ("flight-path angle γ", "deg", _DEG),
+    "chi": ("heading χ", "deg", _DEG), "alpha": ("angle of attack α", "deg", _DEG),
+    "beta": ("sideslip β", "deg", _DEG), "mu": ("velocity bank μ", "deg", _DEG),
+    "p": ("roll rate p", "deg/s", _DEG), "q": ("pitch rate q", "deg/s", _DEG), "r": ("yaw rate r", "deg/s", _DEG),
+}
+
+
+def _finish(fig: plt.Figure, path: Path) -> Path:
+    """Lay out, write atomically (an interrupted write leaves no truncated file) and close ``fig``."""
+    fig.tight_layout()
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png"))
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str) -> Path:
+    t = result.time.numpy()
+    label, unit = _LABELS[channel]
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    ax.plot(t, result.signal("x", channel)[:, env].numpy() * _DEG, lw=1.4, label="actual")
+    if channel in ("gamma", "chi"):
+        if "x1c" in result.signals:
+            ax.plot(t, result.signal("x1c", channel)[:, env].numpy() * _DEG, "k:", lw=1.2, label="command")
+            ax.plot(t, result.signal("ref1", channel)[:, env].numpy() * _DEG, "--", lw=1.2, label="reference")
+    elif channel in ("alpha", "beta", "mu"):
+        if "x2c" in result.signals:
+            ax.plot(t, result.signal("x2c", channel)[:, env].numpy() * _DEG, "k:", lw=1.2, label="command")
+        ax.plot(t, result.signal("x2d", channel)[:, env].numpy() * _DEG, "--", lw=1.2,
+                label="reference x2d" if "x2c" in result.signals else "virtual control x2d (filtered)")
+    else:
+        ax.plot(t, result.signal("x3d", channel)[:, env].numpy() * _DEG, "--", lw=1.2, label="virtual control x3d")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"{label} [{unit}]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    t = result.time.numpy()
+    if "W3_env0" in result.signals:
+        w = result.signals["W3_env0"][:, 0].numpy()
+        ax.plot(t, w, lw=0.9)
+        ax.set_ylabel("elements of Ŵ3 [-]")
+    else:
+        ax.text(0.5, 0.5, "step 3 has no approximator (approximator=none)", ha="center", transform=ax.transAxes)
+    ax.set_xlabel("time [s]")
+    ax.set_title(f"{title}\nŴ3 tuning weights ({env_note})", fontsize=9)
+    ax.grid(alpha=0.3)
+    return _finish(fig, path)
+
+
+def plot_controls(result: SimResult, path: Path, env: int = 0, title: str = "") -> Path:
+    """Surface deflections (actual and commanded, deg) and throttle of environment ``env``."""
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True)
+    t = result.time.numpy()
+    u = result.signal("u")[:, env].numpy()
+    uc = result.signal("u_cmd")[:, env].numpy() if "u_cmd" in result.signals else None
+    labels = ("δe, symmetric elevon (TEU +)", "δa, differential elevon (+ rolls left)", "δr, rudder (TEL +)")
+    for i, lab in enumerate(labels):
+        axes[i].plot(t, u[:, i] * _DEG, lw=1.3, label="actuator output")
+        if uc is not None:
+            axes[i].plot(t, uc[:, i] * _DEG, ":", lw=1.0, label="command")
+        axes[i].set_ylabel(f"{lab.split(',')[0]} [deg]")
+        axes[i].set_title(lab, fontsize=8)
+        axes[i].legend(fontsize=7)
+    axes[3].plot(t, u[:, 3], lw=1.3)
+    axes[3].set_ylabel("throttle φ [-]")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _finish(fig, path)
+
+
+def _errors(result: SimResult, path: Path, env: int, title: str) -> Path:
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    t = result.time.numpy()
+    for name in ("z1", "z2"):
+        if name in result.signals:
+            for j, comp in enumerate(result.components[name]):
+                ax[0].plot(t, result.signals[name][:, env, j].numpy() * _DEG, lw=1.1, label=f"{name}: {comp}")
+    ax[0].set_ylabel("angle errors [deg]")
+    for j, comp in enumerate(result.components["z3"]):
+        ax[1].plot(t, result.signals["z3"][:, env, j].numpy() * _DEG, lw=1.1, label=f"z3: {comp}")
+    ax[1].set_ylabel("rate errors z3 [deg/s]")
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, ncol=3)
+    ax[0].set_title(title, fontsize=9)
+    return _finish(fig, path)
+
+
+def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") -> Path:
+    """States h, V, gamma, chi, alpha, beta, mu, p, q, r of environment ``env`` against time."""
+    fig, axes = plt.subplots(5, 2, figsize=(10, 11), sharex=True)
+    t = result.time.numpy()
+    for ax, (name, (label, unit, k)) in zip(axes.flat, _STATE_AXES.items()):
+        ax.plot(t, result.signal("x", name)[:, env].numpy() * k, lw=1.2)
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _finish(fig, path)
+
+
+def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "") -> dict[str, Path]:
+    """The paper's Figs. 1-7 and companions for environment ``env``; returns {name: path}.
+
+    fig1_gamma, fig2_p, fig3_alpha, fig4_beta, fig5_q, fig6_r, fig7_W3 (paper numbering), and
+    fig_mu, tracking_errors, control_surfaces, states.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs = {}
+    for name, ch in (("fig1_gamma", "gamma"), ("fig2_p", "p"), ("fig3_alpha", "alpha"), ("fig4_beta", "beta"),
+                     ("fig5_q", "q"), ("fig6_r", "r"), ("fig_mu", "mu")):
+        figs[name] = _tracking(result, ch, env, out_dir / f"{name}.png", title)
+    figs["fig7_W3"] = _weights(result, "environment 0", out_dir / "fig7_W3.png", title)
+    figs["tracking_errors"] = _errors(result, out_dir / "tracking_errors.png", env, title)
+    figs["control_surfaces"] = plot_controls(result, out_dir / "control_surfaces.png", env, title)
+    figs["states"] = plot_states(result, out_dir / "states.png", env, title)
+    return figs
+
+
+def plot_comparison(groups: dict[str, dict[str, np.ndarray]], metrics: list[str], path: Path, title: str = "") -> Path:
+    """Box plots of per-environment metrics, one panel per metric, one box per group (approximator/ablation)."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 4.2), squeeze=False)
+    names = list(groups)
+    for ax, m in zip(axes[0], metrics):
+        data = [groups[g].get(m, np.array([np.nan])) for g in names]
+        ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], tick_labels=names)
+        ax.set_title(m, fontsize=9)
+        ax.tick_params(axis="x", rotation=30, labelsize=8)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _finish(fig, path)

@@ -1,0 +1,46 @@
+"""metrics.json: the run's summary in the shape that scripts and the comparison tool rely on."""
+
+from __future__ import annotations
+
+import math
+
+from ..sim.metrics import batch_stats
+from ..sim.result import SimResult
+
+__all__ = ["summarize"]
+
+
+def summarize(result: SimResult, n_envs: int) -> dict:
+    """``{"n_envs", "n_diverged", "partial", "wall_time_s", "env_steps", "channels", "control", ...}``.
+
+    ``channels`` maps each commanded channel to ``{"rms_deg": S, "max_abs_deg": S}`` (V: ``rms``,
+    ``max_abs`` in m/s), ``control`` has ``effort_rms_deg``, ``rate_rms_deg_s``, ``saturation_fraction``;
+    S = {"mean", "std", "p50", "p95", "max"} over the environments that did not diverge.
+    """
+    m = result.metrics
+    diverged = m["diverged"] > 0.5
+    valid = ~diverged
+    channels = {}
+    for c in result.info["channels"]:
+        if c == "V":
+            channels[c] = {"rms": batch_stats(m["V_rms"][valid]), "max_abs": batch_stats(m["V_max_abs"][valid])}
+        else:
+            channels[c] = {"rms_deg": batch_stats(m[f"{c}_rms_deg"][valid]),
+                           "max_abs_deg": batch_stats(m[f"{c}_max_abs_deg"][valid])}
+    control = {k: batch_stats(m[k][valid]) for k in ("effort_rms_deg", "rate_rms_deg_s", "saturation_fraction")}
+    return {
+        "n_envs": n_envs,
+        "n_diverged": int(diverged.sum()),
+        "partial": bool(result.partial),
+        "interrupted": bool(result.info.get("interrupted", False)),
+        "wall_time_s": float(result.info["wall_time_s"]),
+        "env_steps": int(result.info["env_steps"]),
+        "t_end_s": float(result.info["t_end_s"]),
+        "channels": channels,
+        "control": control,
+        "divergences": result.info["divergences"],
+        "trim": result.info["trim"],
+        "scenario_description": result.info["scenario"],
+        "fit_range_exit_envs": int((result.info["fit_range_exit_steps"] > 0).sum()),
+        "per_env": {k: [None if not math.isfinite(x) else x for x in v.double().tolist()] for k, v in m.items()},
+    }

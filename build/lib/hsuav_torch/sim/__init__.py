@@ -1,0 +1,1 @@
+"""Integration, closed-loop simulation, results and metrics."""

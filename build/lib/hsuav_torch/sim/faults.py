@@ -1,0 +1,108 @@
+"""Actuator faults, sensor errors and moment disturbances, per environment.
+
+The plant sees the faulty surfaces (loss of effectiveness scales a surface's deflection, a bias adds
+to it, a stuck surface stops moving); the controller measures the actuator positions and a state
+corrupted by sensor bias and white noise; a moment disturbance adds to the body moments. Only the
+environments listed in ``FaultConfig.envs`` (all when empty) are affected. The noise of an environment is a
+counter-based draw (:mod:`hsuav_torch.counter_rng`) of (seed, environment index, time, channel), so an
+environment sees the same noise in a batch of any size.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from ..config import FaultConfig
+from ..counter_rng import normal
+from ..vehicle.dynamics import STATE_NAMES
+
+__all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
+
+SURFACES = ("left", "right", "rudder")
+SENSOR_CHANNELS = STATE_NAMES
+_ANGULAR = {"gamma", "chi", "alpha", "beta", "mu", "p", "q", "r"}
+_NOISE_STREAM = zlib.crc32(b"sensor_noise")
+
+
+class Faults:
+    """The faults of one run for a batch of B environments (see :class:`~hsuav_torch.config.FaultConfig`).
+
+    ``env_ids`` are the environments' indices (default 0 .. B - 1), which ``FaultConfig.envs`` refer to."""
+
+    def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device, seed: int,
+                 env_ids: Sequence[int] | None = None) -> None:
+        self.cfg = cfg
+        ids = torch.arange(batch_size) if env_ids is None else torch.as_tensor(list(env_ids), dtype=torch.int64)
+        mask = torch.isin(ids, torch.as_tensor(list(cfg.envs), dtype=torch.int64)) if cfg.envs else \
+            torch.ones(batch_size, dtype=torch.bool)
+        mask = mask.to(device)
+        m = mask.to(dtype).unsqueeze(-1)
+        self.mask = mask
+        eff = torch.tensor([cfg.effectiveness.get(s, 1.0) for s in SURFACES], dtype=dtype, device=device)
+        bias = torch.tensor([math.radians(cfg.bias_deg.get(s, 0.0)) for s in SURFACES], dtype=dtype, device=device)
+        self._effectiveness = 1.0 + m * (eff - 1.0)  # [B, 3], from onset_time on
+        self._bias = m * bias  # [B, 3]
+        self.effectiveness, self.bias = torch.ones_like(self._effectiveness), torch.zeros_like(self._bias)
+        self.has_surface_faults = bool(cfg.effectiveness) or bool(cfg.bias_deg)
+        self.stuck_index = SURFACES.index(cfg.stuck_surface) if cfg.stuck_surface else None
+        self.stuck = torch.zeros(batch_size, 3, dtype=torch.bool, device=device)
+        self.stuck_position = torch.zeros(batch_size, 3, dtype=dtype, device=device)
+        k = lambda name: math.radians(1.0) if name in _ANGULAR else 1.0  # noqa: E731
+        noise = torch.tensor([cfg.sensor_noise.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
+        sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
+        self.noise_std, self.sensor_bias = m * noise, m * sbias
+        self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
+        self.noise_keys = (int(seed), ids.to(device).unsqueeze(-1), _NOISE_STREAM,
+                           torch.arange(len(STATE_NAMES), device=device))
+        self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
+        self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)
+        self.has_disturbance = any(v != 0 for v in cfg.moment_amplitude)
+
+    @property
+    def any(self) -> bool:
+        """Whether this run has any fault or disturbance."""
+        return self.has_surface_faults or self.has_sensor_faults or self.has_disturbance or self.stuck_index is not None
+
+    def update(self, t: float, surfaces: Tensor) -> None:
+        """Activate the actuator faults at ``onset_time``; ``surfaces`` [B, 3] are the current positions (rad)."""
+        if self.has_sensor_faults:
+            self.time.fill_(t)
+        if t < self.cfg.onset_time:
+            return
+        self.effectiveness, self.bias = self._effectiveness, self._bias
+        if self.stuck_index is None or bool(self.stuck.any()):
+            return
+        i = self.stuck_index
+        at = surfaces[:, i] if self.cfg.stuck_at_deg is None else torch.full_like(surfaces[:, i],
+                                                                                    math.radians(self.cfg.stuck_at_deg))
+        self.stuck[:, i] = self.mask
+        self.stuck_position[:, i] = at
+
+    def effective_surfaces(self, surfaces: Tensor) -> Tensor:
+        """Deflections [B, 3] (left, right, rudder) the airframe feels: effectiveness x position + bias."""
+        return surfaces * self.effectiveness + self.bias if self.has_surface_faults else surfaces
+
+    def measure(self, x: Tensor) -> Tensor:
+        """The controller's measurement of the state x [B, 12]: bias plus white noise, a draw of (seed, environment,
+        time of the last :meth:`update` to the microsecond, channel)."""
+        if not self.has_sensor_faults:
+            return x
+        seed, ids, stream, channel = self.noise_keys
+        noise = normal(seed, ids, stream, (self.time * 1e6).round().to(torch.int64), channel, dtype=x.dtype)
+        return x + self.sensor_bias + self.noise_std * noise
+
+    def disturbance(self, t: float) -> Tensor | None:
+        """Body moments [B, 3] (N m) at time t, or None."""
+        if not self.has_disturbance:
+            return None
+        c, t0, T = self.cfg, self.cfg.moment_start, self.cfg.moment_length
+        if c.moment_shape == "gust":
+            w = 0.5 * (1.0 - math.cos(2 * math.pi * (t - t0) / T)) if t0 <= t <= t0 + T else 0.0
+        else:
+            w = math.sin(2 * math.pi * (t - t0) / T) if t >= t0 else 0.0
+        return self.moment * w

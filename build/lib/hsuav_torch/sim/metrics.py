@@ -1,0 +1,83 @@
+"""Per-environment summary metrics accumulated while running (memory O(B), independent of duration)."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from ..fast_path import add_all, columns
+
+__all__ = ["StreamingMetrics", "batch_stats", "DIVERGENCE_REASONS"]
+
+RAD2DEG = 180.0 / math.pi
+DIVERGENCE_REASONS = ("non-finite state", "alpha outside envelope", "beta outside envelope",
+                      "body rate outside envelope", "Mach outside envelope", "altitude outside envelope")
+
+
+def batch_stats(v: Tensor) -> dict[str, float]:
+    """{"mean", "std", "p50", "p95", "max"} of a [B] tensor over its finite entries (NaN when none)."""
+    v = v.double().flatten()
+    v = v[torch.isfinite(v)]
+    if v.numel() == 0:
+        return {k: float("nan") for k in ("mean", "std", "p50", "p95", "max")}
+    return {"mean": float(v.mean()), "std": float(v.std(unbiased=False)), "p50": float(v.quantile(0.5)),
+            "p95": float(v.quantile(0.95)), "max": float(v.max())}
+
+
+class StreamingMetrics:
+    """RMS and max of tracking errors per channel, control effort and rate, saturation, divergence.
+
+    ``update`` is called once per controller period with errors [B] per channel (rad, or m/s for V),
+    surface deflections relative to trim and their rates (rad, rad/s; [B] per surface, or [B, 3]) and the
+    saturation flags [B]. Diverged environments stop accumulating at their divergence time.
+    """
+
+    def __init__(self, channels: tuple[str, ...], batch_size: int, device: torch.device) -> None:
+        z = lambda: torch.zeros(batch_size, dtype=torch.float64, device=device)  # noqa: E731
+        self.channels = channels
+        self.sumsq = {c: z() for c in channels}
+        self.maxabs = {c: z() for c in channels}
+        self.effort_sumsq, self.rate_sumsq, self.sat_count, self.count = z(), z(), z(), z()
+        self.diverged = torch.zeros(batch_size, dtype=torch.bool, device=device)
+        self.divergence_time = torch.full((batch_size,), float("nan"), dtype=torch.float64, device=device)
+        self.divergence_reason = torch.full((batch_size,), -1, dtype=torch.long, device=device)
+
+    def update(self, errors: dict[str, Tensor], effort: Tensor | Sequence[Tensor], rate: Tensor | Sequence[Tensor],
+               saturated: Tensor) -> None:
+        live = (~self.diverged).double()
+        for c in self.channels:
+            e = errors[c].double().nan_to_num(0.0) * live
+            self.sumsq[c] += e * e
+            self.maxabs[c] = torch.maximum(self.maxabs[c], e.abs())
+        self.effort_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(effort)) * live
+        self.rate_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(rate)) * live
+        self.sat_count += saturated.double() * live
+        self.count += live
+
+    def mark_diverged(self, new: Tensor, t: float, reason: Tensor) -> None:
+        """Record environments ``new`` [B] bool as diverged at time t (s) for ``reason`` [B] (index)."""
+        first = new & ~self.diverged
+        self.divergence_time = torch.where(first, torch.full_like(self.divergence_time, t), self.divergence_time)
+        self.divergence_reason = torch.where(first, reason, self.divergence_reason)
+        self.diverged |= new
+
+    def per_env(self) -> dict[str, Tensor]:
+        """Per-environment metrics [B]: ``<channel>_rms_deg``, ``<channel>_max_abs_deg`` (V: m/s),
+        ``effort_rms_deg``, ``rate_rms_deg_s`` (over the three surfaces), ``saturation_fraction``,
+        ``diverged``, ``divergence_time_s``."""
+        n = self.count.clamp(min=1.0)
+        out: dict[str, Tensor] = {}
+        for c in self.channels:
+            k = 1.0 if c == "V" else RAD2DEG
+            unit = "" if c == "V" else "_deg"
+            out[f"{c}_rms{unit}"] = torch.sqrt(self.sumsq[c] / n) * k
+            out[f"{c}_max_abs{unit}"] = self.maxabs[c] * k
+        out["effort_rms_deg"] = torch.sqrt(self.effort_sumsq / (3 * n)) * RAD2DEG
+        out["rate_rms_deg_s"] = torch.sqrt(self.rate_sumsq / (3 * n)) * RAD2DEG
+        out["saturation_fraction"] = self.sat_count / n
+        out["diverged"] = self.diverged.double()
+        out["divergence_time_s"] = self.divergence_time
+        return {k: v.cpu() for k, v in out.items()}

@@ -1,0 +1,442 @@
+"""The winged-cone 6-DOF rigid-body plant in wind axes, batched over environments."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from .. import _checks
+from ..errors import ArgumentError, ConfigError
+from ..fast_path import columns, stack_rows
+from . import aero as _aero
+from .atmosphere import G0, atmosphere
+from .presets import PRESETS, VehicleParams, get_preset
+from .propulsion import thrust_coefficient
+from .uncertainty import UncertaintySpec, sample_multipliers
+
+__all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
+
+STATE_NAMES = ("h", "x_north", "x_east", "V", "gamma", "chi", "alpha", "beta", "mu", "p", "q", "r")
+INPUT_NAMES = ("delta_e", "delta_a", "delta_r", "throttle")
+RAD2DEG = 180.0 / math.pi
+_COEFFS = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
+# The columns of each checked argument of the plant's methods (None: a vector [B]).
+_ARGUMENT_COLUMNS = {"x": STATE_NAMES, "u": INPUT_NAMES, "alpha": None, "mach": None}
+
+
+@dataclass(frozen=True)
+class AeroCorrections:
+    """Corrections the plant applies on top of the printed Keshmiri 2005 fits (winged_cone_data.md s. 3.2).
+
+    Attributes
+    ----------
+    clip : bool
+        Evaluate the polynomials at alpha, Mach and deflections clipped to the fits' validity range
+        (alpha -1..12 deg, Mach 4..24, |delta| <= 20 deg); outside it the polynomials diverge.
+    cm_rudder_high_mach : bool
+        Cm_dr's Mach polynomial does not vanish at dr = 0 (+9.6e-3 at Mach 20, +4.6e-2 at 24, against
+        0 in S1 Fig. 24). Above Mach 18 keep only its dr terms minus their value at dr = 0, blended in
+        linearly over Mach 17..19 so that Cm stays continuous in Mach (the offset is -9.4e-4 at 18).
+    remove_deflection_offsets : bool
+        Subtract every control increment's value at zero deflection (the fits give, e.g.,
+        CD_da(0, 15, 0) = -5.8e-4 per elevon, a negative drag). Off by default: it moves the Mach-15
+        level trim from delta_e = -9.5 deg to -11.8 deg and the throttle from 0.254 to 0.337, away from
+        every published trim of these fits (winged_cone_data.md s. 8), which use them as printed.
+    """
+
+    clip: bool = True
+    cm_rudder_high_mach: bool = True
+    remove_deflection_offsets: bool = False
+
+
+def mix_elevons(delta_e: Tensor, delta_a: Tensor) -> tuple[Tensor, Tensor]:
+    """Left and right elevon deflections (rad) from symmetric and differential ones: dL = de + da, dR = de - da."""
+    return delta_e + delta_a, delta_e - delta_a
+
+
+def unmix_elevons(d_left: Tensor, d_right: Tensor) -> tuple[Tensor, Tensor]:
+    """Symmetric and differential elevon (rad) from left and right ones: the inverse of :func:`mix_elevons`."""
+    return 0.5 * (d_left + d_right), 0.5 * (d_left - d_right)
+
+
+class WingedCone:
+    """NASA winged-cone hypersonic vehicle, 6-DOF, flat non-rotating Earth, batched.
+
+    Description
+    -----------
+    Point-mass translational equations in wind axes and Euler's rotational equations in body axes
+    (``shared/DESIGN.md`` s. 1), with the Keshmiri 2005 hypersonic aerodynamic fits, the Wang-Stengel
+    thrust model and the US-1976 atmosphere. Each of the ``B`` environments carries its own
+    multiplicative uncertainty on every physical parameter and aerodynamic coefficient group.
+
+    State
+    -----
+    x : Tensor [B, 12] = [h, xN, xE, V, gamma, chi, alpha, beta, mu, p, q, r]
+        altitude (m), north and east position (m), airspeed (m/s), flight-path angle, heading,
+        angle of attack, sideslip, velocity bank (rad), body roll, pitch and yaw rates (rad/s).
+
+    Inputs
+    ------
+    u : Tensor [B, 4] = [delta_e, delta_a, delta_r, phi]
+        symmetric and differential elevon (rad; left = de + da, right = de - da, positive trailing
+        edge up), rudder (rad, positive trailing edge left), fuel equivalence ratio phi (-).
+        A positive delta_a gives a negative (left) rolling moment.
+
+    Parameters
+    ----------
+    vehicle : str or VehicleParams
+        Preset name (``"light"`` default, ``"takeoff"``, ``"light_cg_at_mrc"``) or parameters.
+    batch_size : int
+        Number of environments B.
+    uncertainty : UncertaintySpec, dict or None
+        Relative parameter uncertainty, drawn per environment from ``seed``.
+    seed : int
+        With an environment's index, the only input of its draws (:func:`.uncertainty.sample_multipliers`).
+    env_ids : sequence of B ints, optional
+        The environments' indices (default 0 .. B - 1): ``env_ids=[24]`` is environment 24 of any batch.
+    aero_corrections : bool or AeroCorrections
+        ``True`` (default) applies :class:`AeroCorrections` () on top of the printed fits: clipping
+        to the validity range and the Cm_dr artefact fix; zero-deflection offset removal is an
+        option of :class:`AeroCorrections`. ``False`` gives exactly the printed fits.
+    gravity : float, m/s^2 (9.80665, flat Earth).
+    device, dtype : where the batch lives (default CPU, float64; float32 is the only other dtype).
+
+    Conventions
+    -----------
+    Moments are transferred from the moment reference centre to the c.g. as in TM-102610 (the
+    beta = 0 form of r x F): m = m_mrc + x_cg (L cos alpha + D sin alpha), n = n_mrc + x_cg Y, no
+    roll transfer; x_cg > 0 aft. Side force C = qbar S C_Y acts along the wind y axis. Rate damping
+    uses pb/2V, q cbar/2V, rb/2V with rates in rad/s. Thrust acts along body x through the c.g.
+
+    :meth:`step`, :meth:`derivatives`, :meth:`control_effectiveness` and :meth:`flag_validity` check their x and
+    u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
+    given as columns, the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
+    wrong type, shape, dtype or device, on batch sizes that do not broadcast with B, or on NaN or inf (a host
+    synchronisation).
+
+    Sources
+    -------
+    NASA TM-102610 (Shaughnessy et al. 1990); AIAA 2005-6257 (Keshmiri, Colgren, Mirmirani);
+    ``shared/winged_cone_data.md`` (data with sources); presets in :mod:`.presets`.
+    """
+
+    n_state = 12
+    n_input = 4
+
+    def __init__(self, vehicle: str | VehicleParams = "light", batch_size: int = 1,
+                 uncertainty: UncertaintySpec | dict | None = None, seed: int = 0,
+                 aero_corrections: bool | AeroCorrections = True, gravity: float = G0,
+                 device: torch.device | str | None = None, dtype: torch.dtype = torch.float64,
+                 env_ids: Sequence[int] | None = None) -> None:
+        if not isinstance(vehicle, (str, VehicleParams)):
+            raise ConfigError("vehicle", vehicle, f"a preset name (one of {sorted(PRESETS)}) or a VehicleParams")
+        self.vehicle = get_preset(vehicle) if isinstance(vehicle, str) else vehicle
+        if not _checks.is_integer(batch_size, 1):
+            raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
+        if not (uncertainty is None or isinstance(uncertainty, (UncertaintySpec, dict))):
+            raise ConfigError("uncertainty", uncertainty, "an UncertaintySpec, a dict of relative ranges or None")
+        if not _checks.is_integer(seed, 0, 2**63):
+            raise ConfigError("seed", seed, "an integer in [0, 2**63)")
+        if not isinstance(aero_corrections, (bool, AeroCorrections)):
+            raise ConfigError("aero_corrections", aero_corrections, "a bool or an AeroCorrections")
+        if not _checks.is_real(gravity, lambda g: g > 0):
+            raise ConfigError("gravity", gravity, "a positive finite number (m/s^2)")
+        if isinstance(uncertainty, dict):
+            uncertainty = UncertaintySpec(ranges=dict(uncertainty))
+        self.batch_size, self.seed, self.uncertainty = int(batch_size), int(seed), uncertainty
+        if isinstance(aero_corrections, bool):
+            aero_corrections = AeroCorrections() if aero_corrections else AeroCorrections(False, False, False)
+        self.aero_corrections, self.gravity = aero_corrections, float(gravity)
+        self.device, self.dtype = _checks.device("device", device), _checks.float_dtype("dtype", dtype)
+        self.multipliers = sample_multipliers(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        k, v = self.multipliers, self.vehicle
+        self.mass = v.mass * k["mass"]
+        self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]
+        self.x_cg = v.x_cg * k["x_cg"]
+        self.s_ref, self.span, self.chord = v.s_ref, v.span, v.chord
+        # External body moments [B, 3] (N m) added to the aerodynamic ones, e.g. a gust; None: none.
+        self.disturbance: Tensor | None = None
+        # Envelope exits of the fits, counted per environment and integration step (see step()).
+        self.validity_exits = torch.zeros(batch_size, dtype=torch.int64, device=self.device)
+        self._warned = False
+
+    # --- construction helpers -------------------------------------------------------------------
+    def nominal(self, batch_size: int | None = None) -> "WingedCone":
+        """The same vehicle with every multiplier 1: the model the controller knows."""
+        return WingedCone(self.vehicle, self.batch_size if batch_size is None else batch_size, None, self.seed,
+                          self.aero_corrections, self.gravity, self.device, self.dtype)
+
+    def select(self, index: int | slice | Tensor) -> "WingedCone":
+        """A plant holding the environments ``index`` of this one (same draws), e.g. to rerun one alone."""
+        out = object.__new__(WingedCone)
+        out.__dict__.update(self.__dict__)
+        out.multipliers = {n: m[index].reshape(-1) for n, m in self.multipliers.items()}
+        for name in ("mass", "ixx", "iyy", "izz", "x_cg", "validity_exits"):
+            setattr(out, name, getattr(self, name)[index].reshape(-1).clone())
+        out.batch_size = out.mass.shape[0]
+        out._warned = False
+        return out
+
+    def zeros_state(self) -> Tensor:
+        """A zero state tensor [B, 12] on the plant's device and dtype."""
+        return torch.zeros(self.batch_size, self.n_state, device=self.device, dtype=self.dtype)
+
+    def _check(self, exact: bool = False, sequence_ok: bool = True, **args: object) -> None:
+        """Check the call arguments ``args`` by name (x [N, 12], u [N, 4], alpha and mach [N]; where ``sequence_ok``
+        x and u also as their columns): the plant's dtype and device, finite values, batch sizes N that broadcast
+        with B (``exact``: each N is 1 or B). Raises :class:`ArgumentError`; a host synchronisation."""
+        sizes = {name: _checks.signal(name, v, _ARGUMENT_COLUMNS[name], self.dtype, self.device, sequence_ok)
+                 for name, v in args.items()}
+        _checks.batch(sizes, self.batch_size, exact)
+
+    # --- aerodynamics -----------------------------------------------------------------------------
+    def coefficients(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor], mach: Tensor
+                     ) -> dict[str, Tensor]:
+        """Total aerodynamic coefficients with rate damping, corrections and uncertainty multipliers.
+
+        Parameters
+        ----------
+        x : Tensor [B, 12] or its 12 columns [B], state.  u : Tensor [B, 4] or its columns, inputs.
+        mach : Tensor [B].
+
+        Returns
+        -------
+        dict of Tensor [B]: CL, CD, CY, Cl, Cm, Cn (about the mrc).
+        """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u, mach=mach)
+        x = columns(x)
+        alpha, beta, V, p, q, r = x[6], x[7], x[3], x[9], x[10], x[11]
+        a, m, (dl, dre, drud), _, _ = self._fit_arguments(alpha, mach, u)
+        corr = self.aero_corrections
+        g = _aero.aero_groups(a, m, beta, dl, dre, drud)
+        if corr.remove_deflection_offsets:
+            zero = torch.zeros_like(a)
+            offsets = _aero.control_increments(a, m, zero, zero, zero)
+            for name in _COEFFS:
+                g[f"{name}_control"] = g[f"{name}_control"] - offsets[name]
+        elif corr.cm_rudder_high_mach:
+            blend = ((m - 17.0) * 0.5).clamp(0.0, 1.0)
+            g["Cm_control"] = g["Cm_control"] - blend * g["Cm_rudder_at_zero"]
+        damp = g
+        k = self.multipliers
+        out = {name: k[f"{name}_basic"] * g[f"{name}_basic"] + k[f"{name}_control"] * g[f"{name}_control"]
+               for name in _COEFFS}
+        half_v = 0.5 / V
+        pb, qc, rb = p * self.span * half_v, q * self.chord * half_v, r * self.span * half_v
+        out["Cl"] = out["Cl"] + k["Cl_damping"] * (damp["Clp"] * pb + damp["Clr"] * rb)
+        out["Cm"] = out["Cm"] + k["Cm_damping"] * damp["Cmq"] * qc
+        out["Cn"] = out["Cn"] + k["Cn_damping"] * (damp["Cnp"] * pb + damp["Cnr"] * rb)
+        return out
+
+    def forces_moments(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> dict[str, Tensor]:
+        """Forces and moments about the c.g.
+
+        Parameters
+        ----------
+        x : Tensor [B, 12] or its 12 columns [B].  u : Tensor [B, 4] or its 4 columns [B].
+
+        Returns
+        -------
+        dict of Tensor [B]
+            ``L, D, C, T`` (N: lift, drag, wind-axis side force, thrust), ``l, m, n`` (N m, body roll,
+            pitch, yaw moments about the c.g.), ``qbar`` (Pa), ``mach``, ``density`` (kg/m^3) and the
+            coefficients ``CL, CD, CY, Cl, Cm, Cn``.
+        """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
+        x, u = columns(x), columns(u)
+        atm = atmosphere(x[0], check=False)
+        V, alpha = x[3], x[6]
+        qbar = 0.5 * atm["density"] * V * V
+        mach = V / atm["speed_of_sound"]
+        c = self.coefficients(x, u, mach)
+        qs = qbar * self.s_ref
+        lift, drag, side = qs * c["CL"], qs * c["CD"], qs * c["CY"]
+        thrust = qs * thrust_coefficient(u[3]) * self.multipliers["thrust"]
+        roll = qs * self.span * c["Cl"]
+        pitch = qs * self.chord * c["Cm"] + self.x_cg * (lift * torch.cos(alpha) + drag * torch.sin(alpha))
+        yaw = qs * self.span * c["Cn"] + self.x_cg * side
+        return {"L": lift, "D": drag, "C": side, "T": thrust, "l": roll, "m": pitch, "n": yaw,
+                "qbar": qbar, "mach": mach, "density": atm["density"], **c}
+
+    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]
+                       ) -> tuple[Tensor, Tensor, tuple[Tensor, ...], Tensor, tuple[Tensor, ...]]:
+        """Fit arguments: alpha (deg), Mach, the deflections (left, right elevon, rudder; deg) [B] each, and the masks
+        [B] of the alpha and of each deflection inside the clip range (all True unclipped)."""
+        u = columns(u)
+        a, m = alpha * RAD2DEG, mach
+        d = tuple(v * RAD2DEG for v in (*mix_elevons(u[0], u[1]), u[2]))
+        a_in = torch.ones_like(a, dtype=torch.bool)
+        d_in = (a_in,) * 3
+        if self.aero_corrections.clip:
+            lo, hi, dmax = *_aero.ALPHA_RANGE_DEG, _aero.DELTA_MAX_DEG
+            a_in = (a >= lo) & (a <= hi)
+            d_in = tuple(v.abs() <= dmax for v in d)
+            a, m = a.clamp(lo, hi), m.clamp(*_aero.MACH_RANGE)
+            d = tuple(v.clamp(-dmax, dmax) for v in d)
+        return a, m, d, a_in, d_in
+
+    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]) -> tuple[Tensor, Tensor]:
+        """C_L and dC_L/dalpha (per rad) at angle of attack ``alpha`` [B] (rad), Mach [B] and deflections u [B, 4]
+        (or its columns).
+
+        Includes the elevon lift at the given deflections, the corrections and the uncertainty multipliers;
+        used by the flight-path inversion of the controller (Newton on alpha). Checked when u is a tensor.
+        """
+        if isinstance(u, Tensor):
+            self._check(alpha=alpha, mach=mach, u=u)
+        a, m, d, a_in, _ = self._fit_arguments(alpha, mach, u)
+        k = self.multipliers
+        f = _aero.evaluate_fits(a, m, *d)
+        f_da = _aero.evaluate_fits(a, m, *d, wrt="a")
+        basic, basic_da, ctrl, ctrl_da = f["CLa"], f_da["CLa"], f["CL_control"], f_da["CL_control"]
+        if self.aero_corrections.remove_deflection_offsets:
+            z = torch.zeros_like(a)
+            ctrl = ctrl - _aero.control_increments(a, m, z, z, z)["CL"]
+            ctrl_da = ctrl_da - _aero.control_increments(a, m, z, z, z, wrt="a")["CL"]
+        cl = k["CL_basic"] * basic + k["CL_control"] * ctrl
+        dcl = (k["CL_basic"] * basic_da + k["CL_control"] * ctrl_da) * RAD2DEG * a_in.to(a.dtype)
+        return cl, dcl
+
+    def control_effectiveness(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+        """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4]
+        (either also as its columns); the stacked :meth:`control_effectiveness_rows`."""
+        self._check(x=x, u=u)
+        return stack_rows(self.control_effectiveness_rows(columns(x), columns(u)))
+
+    def control_effectiveness_rows(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]
+                                   ) -> tuple[tuple[Tensor, ...], ...]:
+        """b2 as its entries [B], row by row (rows p_dot, q_dot, r_dot; columns delta_e, delta_a, delta_r).
+
+        Analytic, from the derivative tables of the fits, with the x_cg transfer terms (DESIGN.md s. 1):
+        pitch row qbar S [cbar dCm + x_cg (dCL cos alpha + dCD sin alpha)]/Iy, yaw row qbar S [b dCn + x_cg dCY]/Iz.
+        A surface clipped at the fits' range has zero effectiveness, as in the plant.
+        """
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
+        x = columns(x)
+        atm = atmosphere(x[0], check=False)
+        V, alpha = x[3], x[6]
+        qs = 0.5 * atm["density"] * V * V * self.s_ref
+        a, m, d, _, d_in = self._fit_arguments(alpha, V / atm["speed_of_sound"], u)
+        der = _aero.control_derivative_columns(a, m, *d)  # per deg of L, R, rudder
+        scale = [inside.to(V.dtype) * RAD2DEG for inside in d_in]  # per rad, zero where clipped
+        k = self.multipliers
+        dc = {}
+        for n in _COEFFS:  # per (de, da, dr): d/d de = d/dL + d/dR, d/d da = d/dL - d/dR (mix_elevons)
+            left, right, rudder = (k[f"{n}_control"] * dn * sc for dn, sc in zip(der[n], scale))
+            dc[n] = (left + right, left - right, rudder)
+        ca, sa, xcg = torch.cos(alpha), torch.sin(alpha), self.x_cg
+        roll = tuple(qs * self.span * c / self.ixx for c in dc["Cl"])
+        pitch = tuple(qs * (self.chord * cm + xcg * (cl * ca + cd * sa)) / self.iyy
+                      for cm, cl, cd in zip(dc["Cm"], dc["CL"], dc["CD"]))
+        yaw = tuple(qs * (self.span * cn + xcg * cy) / self.izz for cn, cy in zip(dc["Cn"], dc["CY"]))
+        return roll, pitch, yaw
+
+    # --- dynamics ---------------------------------------------------------------------------------
+    def derivatives(self, x: Tensor, u: Tensor) -> Tensor:
+        """Time derivative of the state, DESIGN.md s. 1.
+
+        Parameters
+        ----------
+        x : Tensor [B, 12], SI units and rad.  u : Tensor [B, 4], rad and phi.
+
+        Returns
+        -------
+        Tensor [B, 12]: dx/dt (m/s, m/s^2, rad/s, rad/s^2).
+        """
+        self._check(x=x, u=u)
+        return self._derivatives(x, u)
+
+    def _derivatives(self, x: Tensor, u: Tensor) -> Tensor:
+        """:meth:`derivatives` without the argument checks: the RK4 stages of :meth:`step` and trim's iterations."""
+        return torch.stack(self.derivative_columns(columns(x), columns(u)), dim=-1)
+
+    def derivative_columns(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
+        """:meth:`derivatives` as its 12 columns [B]; x, u as tensors or as their columns."""
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
+        x, u = columns(x), columns(u)
+        return self.derivatives_from_forces(x, self.forces_moments(x, u))
+
+    def derivatives_from_forces(self, x: Tensor | Sequence[Tensor], fm: dict[str, Tensor]) -> tuple[Tensor, ...]:
+        """The 12 columns [B] of dx/dt from the state [B, 12] (or its columns) and the forces and moments of
+        :meth:`forces_moments`. x is checked when it is a tensor; ``fm`` is not."""
+        if isinstance(x, Tensor):
+            self._check(x=x)
+        x = columns(x)
+        V, gam, chi, alpha, beta, mu, p, q, r = x[3:]
+        m, g = self.mass, self.gravity
+        sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
+        sg, cg, sm, cm = torch.sin(gam), torch.cos(gam), torch.sin(mu), torch.cos(mu)
+        tb, tg = sb / cb, sg / cg
+        thrust = fm["T"]
+        lift_t = fm["L"] + thrust * sa  # lift plus thrust normal component
+        side_t = fm["C"] - thrust * ca * sb  # side force plus thrust side component
+        mv = m * V
+        h_dot = V * sg
+        xn_dot = V * cg * torch.cos(chi)
+        xe_dot = V * cg * torch.sin(chi)
+        v_dot = (thrust * ca * cb - fm["D"]) / m - g * sg
+        gam_dot = (lift_t * cm - side_t * sm) / mv - g * cg / V
+        chi_dot = (lift_t * sm + side_t * cm) / (mv * cg)
+        alpha_dot = q - tb * (p * ca + r * sa) + (-lift_t + m * g * cg * cm) / (mv * cb)
+        beta_dot = p * sa - r * ca + (side_t + m * g * cg * sm) / mv
+        mu_dot = ((p * ca + r * sa) / cb + lift_t * (tg * sm + tb) / mv + side_t * tg * cm / mv
+                  - g * cg * cm * tb / V)
+        roll, pitch, yaw = fm["l"], fm["m"], fm["n"]
+        if self.disturbance is not None:
+            roll, pitch, yaw = roll + self.disturbance[:, 0], pitch + self.disturbance[:, 1], yaw + self.disturbance[:, 2]
+        p_dot = ((self.iyy - self.izz) * q * r + roll) / self.ixx
+        q_dot = ((self.izz - self.ixx) * p * r + pitch) / self.iyy
+        r_dot = ((self.ixx - self.iyy) * p * q + yaw) / self.izz
+        return h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot, mu_dot, p_dot, q_dot, r_dot
+
+    # --- validity of the fits ---------------------------------------------------------------------
+    def outside_fit_range(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+        """Bool [B]: alpha outside [-1, 12] deg, any surface beyond 20 deg, or Mach outside [4, 24]; x [B, 12] and
+        u [B, 4] as tensors or as their columns."""
+        if isinstance(x, Tensor) or isinstance(u, Tensor):
+            self._check(x=x, u=u)
+        x, u = columns(x), columns(u)
+        lo, hi = (math.radians(v) for v in _aero.ALPHA_RANGE_DEG)
+        dmax = math.radians(_aero.DELTA_MAX_DEG)
+        mach = x[3] / atmosphere(x[0], check=False)["speed_of_sound"]
+        d_left, d_right = mix_elevons(u[0], u[1])
+        return ((x[6] < lo) | (x[6] > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
+                | (u[2].abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
+
+    def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
+        """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
+        self._check(exact=True, x=x, u=u)
+        self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
+
+    def count_exits(self, outside: Tensor, warn: bool = True) -> None:
+        """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; warn the
+        first time any environment has left the fits' range (a host sync)."""
+        self.validity_exits += outside
+        if warn and not self._warned and bool(self.validity_exits.any()):
+            self._warned = True
+            envs = torch.nonzero(self.validity_exits).flatten()[:8].tolist()
+            warnings.warn(f"WingedCone: state left the validity range of the aerodynamic fits "
+                          f"(alpha in [-1, 12] deg, |delta| <= 20 deg, Mach in [4, 24]) in environments "
+                          f"{envs}{' ...' if int((self.validity_exits > 0).sum()) > 8 else ''}; counts per "
+                          f"environment in WingedCone.validity_exits", RuntimeWarning, stacklevel=2)
+
+    def step(self, x: Tensor, u: Tensor, dt: float, warn: bool = True) -> Tensor:
+        """One fixed RK4 step of length ``dt`` (s, a positive finite number) with ``u`` held (zero-order hold); x, u:
+        tensors [B, 12], [B, 4] (or batch 1)."""
+        from ..sim.integrators import rk4_step
+
+        self._check(exact=True, sequence_ok=False, x=x, u=u)
+        if not _checks.is_real(dt, lambda v: v > 0):
+            raise ArgumentError("dt", _checks.describe(dt), "a positive finite number of seconds")
+        with torch.inference_mode():
+            self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
+            return rk4_step(self._derivatives, x, u, dt)
