@@ -190,6 +190,7 @@ class LoggerConfig:
 
     tensorboard: bool = True
     figures: bool = True
+    trajectory: bool = True  # trajectory.npz: the logged signals, redrawn by hsuav-plot without simulating
     histograms: int = 50  # W3 histograms over the run
 
 

@@ -89,3 +89,23 @@ def test_rerun_into_an_old_directory_leaves_no_stale_file(tmp_path: Path) -> Non
     assert not any((tmp_path / n).exists() for n in ("metrics.json", "config_resolved.json", "tensorboard"))
     assert _run(*ok).returncode == 0
     assert (tmp_path / "metrics.json").exists() and not (tmp_path / "error.txt").exists()
+
+
+def test_figures_are_redrawn_from_the_saved_trajectory(run_dir: Path, tmp_path: Path) -> None:
+    """trajectory.npz holds every logged signal with names and units; hsuav-plot redraws the run's figures from it,
+    for any environment and as vector files, without simulating."""
+    from hsuav_torch import plot
+    from hsuav_torch.experiment.trajectory import load_trajectory
+
+    result, meta = load_trajectory(run_dir / "trajectory.npz")
+    assert result.signals["x"].shape == (101, 3, 12) and result.time[-1].item() == pytest.approx(1.0)
+    assert meta["units"]["x"][3] == "m/s" and meta["units"]["u"][3] == "-" and meta["units"]["z3"] == ["rad/s"] * 3
+    assert meta["components"]["W3_env0"][0] == "w0_0" and "approximator=mlp" in meta["title"]
+    assert plot.main([str(run_dir), "--out", str(tmp_path / "png")]) == 0
+    drawn = sorted(p.name for p in (tmp_path / "png").iterdir())
+    assert drawn == sorted(p.name for p in (run_dir / "figures").iterdir())
+    assert plot.main([str(run_dir), "--out", str(tmp_path / "pdf"), "--format", "pdf", "--env", "2"]) == 0
+    pdfs = sorted((tmp_path / "pdf").glob("*.pdf"))
+    assert len(pdfs) == len(drawn) and all(p.read_bytes().startswith(b"%PDF") for p in pdfs)
+    assert plot.main([str(run_dir), "--out", str(tmp_path / "x"), "--env", "3"]) == 2
+    assert plot.main([str(tmp_path), "--out", str(tmp_path / "y")]) == 2  # no trajectory.npz there

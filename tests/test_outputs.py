@@ -53,11 +53,12 @@ def test_an_interrupted_write_keeps_the_previous_file(tmp_path: Path) -> None:
 
 
 def test_a_new_run_removes_the_outputs_of_an_earlier_one(tmp_path: Path) -> None:
-    for name in ("metrics.json", "error.txt", "config_resolved.json"):
-        (tmp_path / name).write_text("{}")
-    for d in ("figures", "tensorboard"):
-        (tmp_path / d).mkdir()
-        (tmp_path / d / "old").write_text("x")
+    for name in outputs.RUN_OUTPUTS:
+        if "." in name:
+            (tmp_path / name).write_text("{}")
+        else:
+            (tmp_path / name).mkdir()
+            (tmp_path / name / "old").write_text("x")
     (tmp_path / ".hydra").mkdir()
     (tmp_path / "app.log").write_text("log")
     removed = prepare_run_dir(tmp_path)

@@ -36,6 +36,7 @@ from .outputs import prepare_run_dir, write_atomic, write_json
 from .provenance import provenance
 from .report import summarize
 from .tensorboard import TensorBoardLogger
+from .trajectory import save_trajectory
 
 __all__ = ["main", "run_experiment", "write_outputs", "StopOnSignal", "JobError", "CONF_DIR"]
 
@@ -94,8 +95,8 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
 
 
 def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path) -> dict:
-    """metrics.json (first), the figures, then the TensorBoard events of a finished or stopped run; returns the
-    metrics.json content. ``resolved`` is the resolved config as a plain dict."""
+    """metrics.json (first), trajectory.npz, the figures, then the TensorBoard events of a finished or stopped run;
+    returns the metrics.json content. ``resolved`` is the resolved config as a plain dict."""
     summary = summarize(result, cfg.sim.batch_size)
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
@@ -103,6 +104,8 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     write_json(out_dir / "metrics.json", summary)
     title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
              f"seed={cfg.seed}, env 0")
+    if cfg.logger.trajectory and result.time.numel():
+        save_trajectory(result, out_dir / "trajectory.npz", title)
     figs = {}
     if cfg.logger.figures and result.time.numel():
         figs = paper_figures(result, out_dir / "figures", title=title)

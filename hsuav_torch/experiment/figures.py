@@ -141,8 +141,10 @@ def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") ->
     return _finish(fig, path)
 
 
-def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "") -> dict[str, Path]:
-    """The paper's Figs. 1-7 and companions for environment ``env``; returns {name: path}.
+def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "", fmt: str = "png"
+                  ) -> dict[str, Path]:
+    """The paper's Figs. 1-7 and companions for environment ``env``, as ``fmt`` files (png, pdf, svg); returns
+    {name: path}.
 
     fig1_gamma, fig2_p, fig3_alpha, fig4_beta, fig5_q, fig6_r, fig7_W3 (paper numbering), and
     fig_mu, tracking_errors, control_surfaces, states.
@@ -151,11 +153,11 @@ def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "
     figs = {}
     for name, ch in (("fig1_gamma", "gamma"), ("fig2_p", "p"), ("fig3_alpha", "alpha"), ("fig4_beta", "beta"),
                      ("fig5_q", "q"), ("fig6_r", "r"), ("fig_mu", "mu")):
-        figs[name] = _tracking(result, ch, env, out_dir / f"{name}.png", title)
-    figs["fig7_W3"] = _weights(result, "environment 0", out_dir / "fig7_W3.png", title)
-    figs["tracking_errors"] = _errors(result, out_dir / "tracking_errors.png", env, title)
-    figs["control_surfaces"] = plot_controls(result, out_dir / "control_surfaces.png", env, title)
-    figs["states"] = plot_states(result, out_dir / "states.png", env, title)
+        figs[name] = _tracking(result, ch, env, out_dir / f"{name}.{fmt}", title)
+    figs["fig7_W3"] = _weights(result, "environment 0", out_dir / f"fig7_W3.{fmt}", title)
+    figs["tracking_errors"] = _errors(result, out_dir / f"tracking_errors.{fmt}", env, title)
+    figs["control_surfaces"] = plot_controls(result, out_dir / f"control_surfaces.{fmt}", env, title)
+    figs["states"] = plot_states(result, out_dir / f"states.{fmt}", env, title)
     return figs
 
 

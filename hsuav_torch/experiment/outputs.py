@@ -20,7 +20,7 @@ from ..errors import HsuavError
 __all__ = ["OutputError", "RUN_OUTPUTS", "prepare_run_dir", "write_atomic", "write_json", "strict_json"]
 
 # What this app writes into a run directory (Hydra's .hydra/ and its log are Hydra's).
-RUN_OUTPUTS = ("metrics.json", "error.txt", "config_resolved.json", "figures", "tensorboard")
+RUN_OUTPUTS = ("metrics.json", "error.txt", "config_resolved.json", "trajectory.npz", "figures", "tensorboard")
 
 
 class OutputError(HsuavError, OSError):

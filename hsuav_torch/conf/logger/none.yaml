@@ -1,4 +1,5 @@
 # Only metrics.json (for large sweeps).
 tensorboard: false
 figures: false
+trajectory: false
 histograms: 50

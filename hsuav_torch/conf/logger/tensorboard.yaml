@@ -1,3 +1,4 @@
 tensorboard: true
 figures: true
+trajectory: true
 histograms: 50
