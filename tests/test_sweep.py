@@ -103,3 +103,32 @@ def test_submitit_local_launcher(tmp_path: Path) -> None:
     bad = tmp_path / "bad"
     proc = _multirun(bad, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10", "sim.dt=0.002,-1")
     _one_good_one_failed(bad, proc, "sim.dt")
+
+
+@pytest.mark.slow
+def test_hparams_tell_the_jobs_of_a_sweep_apart(tmp_path: Path) -> None:
+    """HParams hold every config group's choice and every override, so that a sweep over ablation, faults and vehicle
+    gives one distinct row per job (they were identical rows before)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    sweep = tmp_path / "sweep"
+    proc = subprocess.run([sys.executable, "-m", "hsuav_torch.run", "-m", "ablation=none,euler", "faults=none,gust",
+                           "vehicle=light,light_cg_at_mrc", "sim.duration=0.1", "logger.figures=false", "sim.progress=false",
+                           f"hydra.sweep.dir={sweep}"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = set()
+    for job in sorted(p for p in sweep.iterdir() if p.is_dir()):
+        acc = EventAccumulator(str(job / "tensorboard"))
+        acc.Reload()
+        [start] = [d.session_start_info for d in map(plugin_data_pb2.HParamsPluginData.FromString,
+                                                     acc.PluginTagToContent("hparams").values())
+                   if d.HasField("session_start_info")]
+        hp = {k: v.string_value or v.number_value for k, v in start.hparams.items()}
+        assert {"approximator", "scenario", "uncertainty", "controller", "seed", "k2"} <= set(hp)
+        for override in (job / ".hydra" / "overrides.yaml").read_text().split("\n"):
+            key, _, value = override.lstrip("- ").partition("=")
+            if key in ("ablation", "faults", "vehicle"):
+                assert hp[key] == value, (job.name, key)
+        rows.add((hp["ablation"], hp["faults"], hp["vehicle"]))
+    assert len(rows) == 8

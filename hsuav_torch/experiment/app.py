@@ -46,13 +46,23 @@ ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
 
 
 def _hparams(cfg: ExperimentConfig) -> dict:
+    """What tells this run from the other runs of a sweep, for TensorBoard's HParams dashboard: the option chosen in
+    every config group (``approximator``, ``ablation``, ``faults``, ``vehicle``, ...; Hydra's runtime choices),
+    every overridden key with its value, the seed, and the main gains (their values, whatever set them)."""
     a = cfg.approximator
-    return {"approximator": a.name, "loop1": a.loop1.kind, "loop2": a.loop2.kind, "loop3": a.loop3.kind,
-            "scenario": cfg.scenario.name, "seed": cfg.seed, "batch_size": cfg.sim.batch_size,
-            "k2": cfg.controller.k2, "k3": cfg.controller.k3, "tau2": cfg.controller.tau2,
-            "tau3": cfg.controller.tau3, "gamma_w3": a.loop3.gamma_w, "sigma_w3": a.loop3.sigma_w,
-            "robust3": a.loop3.robust, "modification3": a.loop3.modification,
-            "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}
+    hp: dict = {"seed": cfg.seed, "scenario": cfg.scenario.name, "approximator": a.name,
+                "loop1": a.loop1.kind, "loop2": a.loop2.kind, "loop3": a.loop3.kind,
+                "batch_size": cfg.sim.batch_size, "k2": cfg.controller.k2, "k3": cfg.controller.k3,
+                "tau2": cfg.controller.tau2, "tau3": cfg.controller.tau3, "gamma_w3": a.loop3.gamma_w,
+                "sigma_w3": a.loop3.sigma_w, "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}
+    if HydraConfig.initialized():
+        hc = HydraConfig.get()
+        hp.update({group: str(option) for group, option in hc.runtime.choices.items()
+                   if not group.startswith("hydra") and option is not None})
+        for item in hc.overrides.task:
+            key, _, value = str(item).partition("=")
+            hp[key.lstrip("+~")] = value
+    return hp
 
 
 def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: threading.Event | None = None) -> dict:
