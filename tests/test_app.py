@@ -109,3 +109,45 @@ def test_figures_are_redrawn_from_the_saved_trajectory(run_dir: Path, tmp_path: 
     assert len(pdfs) == len(drawn) and all(p.read_bytes().startswith(b"%PDF") for p in pdfs)
     assert plot.main([str(run_dir), "--out", str(tmp_path / "x"), "--env", "3"]) == 2
     assert plot.main([str(tmp_path), "--out", str(tmp_path / "y")]) == 2  # no trajectory.npz there
+
+
+def test_help_explains_the_app_and_its_config_groups() -> None:
+    proc = _run("--help")
+    assert proc.returncode == 0
+    text = proc.stdout
+    assert text.startswith("hsuav-run: dynamic surface backstepping control")
+    for line in ("approximator  the approximator of every backstepping step", "ablation: e_mod, euler",
+                 "hsuav-plot runs/<date>/<time>"):
+        assert line in text, line
+    assert "== Config ==" not in text and "k_vi" not in text  # no dump of the whole config
+
+
+@pytest.mark.slow
+def test_a_terminal_shows_a_progress_bar_per_job_of_a_sweep(tmp_path: Path) -> None:
+    """In a terminal (a pseudo-terminal here), every job of a multirun shows its own tqdm bar, labelled with the job."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 160, 0, 0))  # a 160-column terminal
+    proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "-m", "seed=0,1", "sim.duration=1.0",
+                             "logger=none", f"hydra.sweep.dir={tmp_path}"], cwd=ROOT, stdin=slave, stdout=slave,
+                            stderr=slave)
+    os.close(slave)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the other end closed: the process exited
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert proc.wait(timeout=300) == 0
+    text = out.decode(errors="replace")
+    for job in ("job 0 logger=none,seed=0", "job 1 logger=none,seed=1"):
+        assert job in text, text[-2000:]
+    assert "1.0/1.0 s simulated" in text

@@ -31,3 +31,39 @@ hydra:
     # Ctrl-C / SIGTERM on a sweep: every job stops after its current period and writes its partial results.
     sweep_interrupt:
       _target_: hsuav_torch.experiment.callbacks.SweepInterrupt
+  help:
+    app_name: hsuav-run
+    header: |-
+      hsuav-run: dynamic surface backstepping control with neural approximators tuned by adaptive laws, on the
+      6-DOF winged-cone hypersonic vehicle, for one flight or a batched Monte-Carlo set. Each run writes
+      metrics.json, trajectory.npz, the paper's figures and TensorBoard events to its run directory.
+    footer: |-
+      Examples:
+        hsuav-run                                            the default scenario (manoeuvre, MLP, B = 1)
+        hsuav-run approximator=rbf uncertainty=moderate sim.batch_size=64
+        hsuav-run -m hydra/launcher=local_parallel approximator=none,rbf,rbf_full,mlp seed=0,1 logger=none
+        hsuav-compare runs/multirun/<date>/<time>            compare a sweep
+        hsuav-plot runs/<date>/<time> --format pdf           redraw a run's figures
+      'hsuav-run --cfg job' prints the whole resolved config; the README, docs/ and the docstrings of
+      hsuav_torch/config.py describe every key. tensorboard --logdir runs shows the runs.
+    template: |-
+      ${hydra.help.header}
+
+      Usage: hsuav-run [group=option ...] [key=value ...]     (a sweep: -m and comma-separated values)
+
+      == Config groups ==
+        approximator  the approximator of every backstepping step: mlp (default), rbf, rbf_full, none
+        scenario      the commands: manoeuvre (attitude mode, default), paper (flight-path, gamma ramp), turn
+        uncertainty   per-environment parameter uncertainty: none (default), moderate (+-20 % aero, +-10 % mass)
+        vehicle       the preset: light (default), takeoff, light_cg_at_mrc
+        controller    gains and filters: paper (k2 = 11, k3 = 13, tau2 = tau3 = 0.02 s)
+        ablation      switch one mechanism off or change it: none, no_robust, no_sigma, e_mod, slow_filters, ...
+        faults        actuator faults, sensor errors, disturbances: none, loe30_left, stuck_rudder, gust, ...
+        actuator      surface lag, position and rate limits: default
+        sim           batch size, duration, step, dtype, device, logging rate, compile: default
+        logger        what a run writes besides metrics.json: tensorboard (default), none
+
+      Options of each group:
+      $APP_CONFIG_GROUPS
+
+      ${hydra.help.footer}

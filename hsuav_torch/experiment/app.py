@@ -81,20 +81,17 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     torch.manual_seed(cfg.seed)
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     write_json(out_dir / "config_resolved.json", resolved)
-    progress = None
-    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    progress, bar = None, None
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
-    if cfg.sim.progress and sys.stderr.isatty() and not multirun and duration >= 5.0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=100, desc="simulating", unit="%")
+    if cfg.sim.progress and sys.stderr.isatty():
+        bar = _progress_bar(duration)
 
         def progress(frac: float) -> None:
-            bar.n = round(100 * frac)
+            bar.n = round(frac * duration, 3)
             bar.refresh()
 
     result = simulate(cfg, progress=progress, stop=stop)
-    if progress is not None:
+    if bar is not None:
         progress(result.info["t_end_s"] / duration)
         bar.close()
     summary = write_outputs(cfg, result, resolved, out_dir)
@@ -102,6 +99,18 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
              summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
     return summary
+
+
+def _progress_bar(duration: float):
+    """A tqdm bar over the simulated time (s); in a multirun one line per job, labelled with its overrides."""
+    from tqdm.auto import tqdm
+
+    desc, position = "simulating", None
+    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+        job = HydraConfig.get().job
+        desc, position = f"job {job.num} {job.override_dirname}"[:60], job.num
+    return tqdm(total=duration, desc=desc, unit="s", position=position, leave=True, mininterval=0.5,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
 
 
 def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path) -> dict:
