@@ -7,7 +7,7 @@ The public surface: the plant (:func:`atmosphere`, :func:`aero_coefficients`, :c
 and the errors.
 """
 
-from .approximators import MLP, RBF, FullyTunedRBF, Zero
+from .approximators import MLP, RBF, AdaptiveBias, FullyTunedRBF, Zero
 from .config import ExperimentConfig
 from .errors import ArgumentError, ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
 from .sim.closed_loop import simulate
@@ -20,6 +20,6 @@ __version__ = "0.1.0"
 __all__ = [
     "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "VehicleParams",
     "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
-    "RBF", "FullyTunedRBF", "MLP", "Zero",
+    "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
     "HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError",
 ]

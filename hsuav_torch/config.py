@@ -46,6 +46,7 @@ class LoopApproximatorConfig:
     modification: str = "sigma"
     normalize: bool = False
     freeze_on_saturation: bool = False
+    adapt: bool = True  # False: the weights stay at their initial values (a baseline: robust term, no learning)
     robust: bool = True
     eta: float = 1.0
     c0: float = 0.5

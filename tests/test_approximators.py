@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from hsuav_torch.approximators import APPROXIMATORS, MLP, RBF, FullyTunedRBF, Zero, get_approximator
+from hsuav_torch.approximators import APPROXIMATORS, MLP, RBF, AdaptiveBias, FullyTunedRBF, Zero, get_approximator
 from hsuav_torch.errors import ConfigError
 
 DT, GW, GV, SW, SV = 0.002, 10.0, 2.0, 0.05, 0.03
@@ -29,6 +29,24 @@ def test_rbf_one_step_by_hand() -> None:
     assert net.W[0, :, 0].tolist() == pytest.approx(want, rel=1e-14)
     assert net.robust(torch.tensor([[X]], dtype=torch.float64), torch.tensor([[z]], dtype=torch.float64)).item() \
         == pytest.approx(z * 0.5 / 1.0)
+
+
+@pytest.mark.parametrize("modification", ["sigma", "e"])
+def test_adaptive_bias_one_step_by_hand(modification: str) -> None:
+    """N = W (a constant per environment); W1 = W0 + dt Gamma (z - sigma W0), sigma |z| with the e-modification."""
+    net = AdaptiveBias(3, 2, 2, gamma_w=GW, sigma_w=SW, modification=modification, c0=2.0, eta=1.5)
+    net.W[:, 0, :] = torch.tensor([[0.1, -0.2], [0.3, 0.0]], dtype=torch.float64)
+    X = torch.tensor([[5.0, -1.0, 2.0], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    z = torch.tensor([[0.5, -0.25], [0.1, 0.2]], dtype=torch.float64)
+    assert net(X).tolist() == [[0.1, -0.2], [0.3, 0.0]]  # whatever X is
+    want = []
+    for w, zz in zip(([0.1, -0.2], [0.3, 0.0]), z.tolist()):
+        leak = SW * (math.hypot(*zz) if modification == "e" else 1.0)
+        want.append([wi + DT * GW * (zi - leak * wi) for wi, zi in zip(w, zz)])
+    net.adapt(X, z, DT)
+    assert net.W[:, 0, :].tolist()[0] == pytest.approx(want[0], rel=1e-14)
+    assert net.W[:, 0, :].tolist()[1] == pytest.approx(want[1], rel=1e-14)
+    torch.testing.assert_close(net.robust(X, z), z * 2.0 / 1.5)
 
 
 def test_mlp_one_step_by_hand() -> None:

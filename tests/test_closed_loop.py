@@ -22,7 +22,8 @@ def _cfg(kind: str, scenario: str = "manoeuvre", duration: float = 20.0, batch: 
     cfg.scenario.name = scenario
     cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = duration, batch, log_dt
     cfg.uncertainty.ranges = dict(MODERATE if uncertainty is None else uncertainty)
-    gains = {"rbf": (1.0, 4.0, 10.0), "rbf_full": (1.0, 4.0, 10.0), "mlp": (1.0, 10.0, 10.0), "none": (1.0, 1.0, 1.0)}
+    gains = {"rbf": (1.0, 4.0, 10.0), "rbf_full": (1.0, 4.0, 10.0), "mlp": (1.0, 10.0, 10.0), "bias": (1.0, 4.0, 10.0),
+             "none": (1.0, 1.0, 1.0)}
     for loop, g in zip(("loop1", "loop2", "loop3"), gains[kind]):
         getattr(cfg.approximator, loop).kind = kind
         getattr(cfg.approximator, loop).gamma_w = g
@@ -69,6 +70,22 @@ def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
 def test_neural_approximators_reduce_alpha_error(monte_carlo, kind: str) -> None:
     ok = _pitch_trimmable(_cfg(kind))
     assert monte_carlo(kind)["alpha_rms_deg"][ok].mean() < monte_carlo("none")["alpha_rms_deg"][ok].mean()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["mlp", "rbf"])
+def test_adaptation_is_what_reduces_the_error(kind: str) -> None:
+    """Against the same approximator with its adaptive law switched off (weights frozen at their initial values,
+    robust terms on: ``ablation=no_adaptation``), adapting must at least halve the mean RMS alpha error (measured:
+    MLP 0.0051 against 0.0208 deg, RBF 0.0060 against 0.0210; the adaptive bias 0.0083). Fails if ``adapt`` does
+    nothing: then both runs are the same (the frozen MLP's weights W start at zero, so it flies as ``none`` plus
+    the robust terms)."""
+    cfg = _cfg(kind, duration=3.0, batch=8)
+    adapting = simulate(cfg).metrics["alpha_rms_deg"]
+    for loop in ("loop1", "loop2", "loop3"):
+        getattr(cfg.approximator, loop).adapt = False
+    frozen = simulate(cfg).metrics["alpha_rms_deg"]
+    assert adapting.mean() < 0.5 * frozen.mean()
 
 
 @pytest.mark.slow

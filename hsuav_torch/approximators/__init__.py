@@ -4,23 +4,25 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from .base import Approximator
+from .bias import AdaptiveBias
 from .mlp import MLP
 from .rbf import RBF
 from .rbf_full import FullyTunedRBF
 from .zero import Zero
 
-__all__ = ["Approximator", "RBF", "FullyTunedRBF", "MLP", "Zero", "APPROXIMATORS", "get_approximator"]
+__all__ = ["Approximator", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero", "APPROXIMATORS", "get_approximator"]
 
 APPROXIMATORS: dict[str, type[Approximator]] = {
     "rbf": RBF,
     "rbf_full": FullyTunedRBF,
     "mlp": MLP,
+    "bias": AdaptiveBias,
     "none": Zero,
 }
 
 
 def get_approximator(name: str) -> type[Approximator]:
-    """The approximator class registered as ``name`` ("rbf", "rbf_full", "mlp", "none")."""
+    """The approximator class registered as ``name`` ("rbf", "rbf_full", "mlp", "bias", "none")."""
     try:
         return APPROXIMATORS[name]
     except KeyError:

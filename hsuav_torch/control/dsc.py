@@ -124,12 +124,12 @@ FEATURES: dict[str, Callable[[dict], Tensor]] = {
 def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type[Approximator], dict[str, Any]]:
     """(class, constructor keyword arguments) of one loop's approximator: the config keys its kind takes."""
     cls = get_approximator(cfg.kind)
-    kw = {k: v for k, v in asdict(cfg).items() if k not in ("kind", "inputs", "scales", "freeze_on_saturation")}
+    kw = {k: v for k, v in asdict(cfg).items() if k not in ("kind", "inputs", "scales", "freeze_on_saturation", "adapt")}
     common = {"gamma_w", "sigma_w", "modification", "normalize", "eta", "c0", "robust"}
     extra = {"mlp": {"hidden", "activation", "gamma_v", "sigma_v", "init_scale"},
              "rbf": {"centres_per_dim", "width"},
              "rbf_full": {"centres_per_dim", "width", "gamma_c", "sigma_c", "gamma_s", "sigma_s"},
-             "none": set()}[cfg.kind]
+             "bias": set(), "none": set()}[cfg.kind]
     kw = {k: v for k, v in kw.items() if k in common | extra}
     if cfg.kind == "mlp":
         kw["seed"] = seed
@@ -270,7 +270,8 @@ class DynamicSurfaceController(nn.Module):
             x2d, x2d_dot = self.filter2.output(x2_bar)
             tel.update(ref1=torch.stack(ref1, -1), ref1_dot=torch.stack(ref1_dot, -1), z1=z1_t, N1=n1, r1=r1,
                        x2_bar=torch.stack(x2_bar, -1))
-            self.approx["loop1"].adapt(X1, minus_z1, dt)  # eq. 16: W1_dot = Gamma (-S z1 - sigma W1)
+            if self.loop_cfg["loop1"].adapt:
+                self.approx["loop1"].adapt(X1, minus_z1, dt)  # eq. 16: W1_dot = Gamma (-S z1 - sigma W1)
         else:
             x2d, x2d_dot = self.prefilter.x, self.prefilter.v
         z2 = tuple(a - b for a, b in zip(x2, x2d))
@@ -297,6 +298,8 @@ class DynamicSurfaceController(nn.Module):
         # Adaptation, frozen per environment while a surface saturates if so configured.
         sat = self._saturated(surfaces)
         for loop, X, z in (("loop2", X2, z2_t), ("loop3", X3, z3_t)):
+            if not self.loop_cfg[loop].adapt:
+                continue  # adaptation off: the approximator stays at its initial weights
             active = ~sat if self.loop_cfg[loop].freeze_on_saturation else None
             self.approx[loop].adapt(X, z, dt, active)
         # Advance the filters and the integrator over the period.
