@@ -193,6 +193,7 @@ class LoggerConfig:
     figures: bool = True
     trajectory: bool = True  # trajectory.npz: the logged signals, redrawn by hsuav-plot without simulating
     histograms: int = 50  # W3 histograms over the run
+    flush_s: float = 5.0  # s of wall time between writes of the TensorBoard events while a run goes
 
 
 @dataclass
@@ -252,6 +253,8 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("controller.mu_max_deg", c.mu_max_deg, "in (0, 85) deg")
     if cfg.logger.histograms < 1:
         raise ConfigError("logger.histograms", cfg.logger.histograms, "an integer >= 1")
+    if cfg.logger.flush_s < 0:
+        raise ConfigError("logger.flush_s", cfg.logger.flush_s, "a number of seconds >= 0 (0: after every sample)")
     if not (isinstance(c.newton_iterations, int) and c.newton_iterations >= 1):
         raise ConfigError("controller.newton_iterations", c.newton_iterations, "an integer >= 1")
     _positive("sim.dt", s.dt)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -55,15 +56,61 @@ def test_tensorboard_events_hold_w3_and_signals(run_dir: Path) -> None:
         assert tag in tags["histograms"] and acc.Histograms(tag)[-1].histogram_value.num == n, tag
     assert "weights/W1" not in tags["histograms"]  # no step 1 in attitude mode
     for tag in ("x/alpha", "x2d/alpha", "z3/q", "u/delta_e", "lyapunov/V", "weights/W3/w0_0", "weights/V2/v3_7",
-                "weights/loop3/W_norm", "metrics/alpha_rms_deg/mean"):
+                "weights/loop3/W_norm", "batch/z2_alpha/p05", "batch/z2_alpha/p95", "hparam/alpha_rms_deg_mean"):
         assert tag in tags["scalars"], tag
+    assert not any(t.startswith("metrics/") for t in tags["scalars"])  # run-level numbers: text and HParams
     alpha = acc.Scalars("x/alpha")
     assert alpha[0].step == 0 and abs(alpha[0].value - 1.154) < 1e-3  # deg, the trim
     assert len(alpha) == 101
     assert any(t.startswith("figures/fig7_W3") for t in tags["images"])
     m = json.loads((run_dir / "metrics.json").read_text())
-    assert acc.Scalars("metrics/alpha_rms_deg/mean")[0].value == pytest.approx(m["channels"]["alpha"]["rms_deg"]["mean"],
-                                                                                rel=1e-6)
+    alpha_rms = m["channels"]["alpha"]["rms_deg"]["mean"]
+    assert acc.Scalars("hparam/alpha_rms_deg_mean")[0].value == pytest.approx(alpha_rms, rel=1e-6)
+    summary = acc.Tensors("summary/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert f"| alpha rms_deg | {alpha_rms:.4g} |" in summary and "3 environments, 0 diverged, complete" in summary
+    p05, p95 = acc.Scalars("batch/z2_alpha/p05"), acc.Scalars("batch/z2_alpha/p95")
+    assert all(lo.value <= hi.value for lo, hi in zip(p05, p95)) and len(p05) == 101
+
+
+def test_custom_scalars_overlay_command_reference_actual_and_group_w3(run_dir: Path) -> None:
+    from tensorboard.plugins.custom_scalar import layout_pb2
+
+    acc = EventAccumulator(str(run_dir / "tensorboard"))
+    acc.Reload()
+    layout = layout_pb2.Layout.FromString(acc.Tensors("custom_scalars__config__")[0].tensor_proto.string_val[0])
+    charts = {c.title: c for cat in layout.category for c in cat.chart}
+    alpha = charts["alpha [deg]: command, reference x2d, actual"].multiline.tag
+    assert list(alpha) == ["x2c/alpha", "x2d/alpha", "x/alpha"]
+    w3 = [t for title, c in charts.items() if title.startswith("W3 output") for t in c.multiline.tag]
+    assert len(w3) == 3  # one chart per output of W3, each a regex over its 8 hidden-unit weights
+    tags = acc.Tags()["scalars"]
+    assert sum(1 for t in tags if re.match(w3[0], t)) == 8
+    [band] = charts["z2 alpha [deg]: batch p05, p50, p95"].margin.series
+    assert (band.value, band.lower, band.upper) == ("batch/z2_alpha/p50", "batch/z2_alpha/p05", "batch/z2_alpha/p95")
+
+
+def test_tensorboard_is_written_while_the_run_goes(tmp_path: Path) -> None:
+    """Halfway through a run the event file already holds the W3 traces and alpha up to that time (logger.flush_s=0:
+    after every sample; the default flushes every 5 s of wall time)."""
+    import hsuav_torch as H
+    from hsuav_torch.experiment.tensorboard import TensorBoardLogger
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.log_dt = 1.0, 0.01
+    tb = TensorBoardLogger(tmp_path, flush_s=0.0)
+    seen = {}
+
+    def at_sample(t: float, signals: dict) -> None:
+        tb.log_sample(t, signals)
+        if abs(t - 0.5) < 1e-9:
+            acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+            acc.Reload()
+            seen["w3"] = [e.step for e in acc.Scalars("weights/W3/w0_0")]
+            seen["alpha"] = len(acc.Scalars("x/alpha"))
+
+    H.simulate(cfg, on_sample=at_sample)
+    tb.close()
+    assert seen["w3"][-1] == 500 and seen["alpha"] == 51
 
 
 @pytest.mark.parametrize("override, key", [("sim.dt=-1", "sim.dt"), ("approximator=foo", "approximator"),

@@ -90,11 +90,18 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
             bar.n = round(frac * duration, 3)
             bar.refresh()
 
-    result = simulate(cfg, progress=progress, stop=stop)
+    # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end.
+    tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s) if cfg.logger.tensorboard else None
+    try:
+        result = simulate(cfg, progress=progress, stop=stop, on_sample=tb.log_sample if tb is not None else None)
+    except BaseException:
+        if tb is not None:
+            tb.close()
+        raise
     if bar is not None:
         progress(result.info["t_end_s"] / duration)
         bar.close()
-    summary = write_outputs(cfg, result, resolved, out_dir)
+    summary = write_outputs(cfg, result, resolved, out_dir, tb)
     alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
     log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
              summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
@@ -113,9 +120,11 @@ def _progress_bar(duration: float):
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
 
 
-def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path) -> dict:
+def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path,
+                  tb: TensorBoardLogger | None = None) -> dict:
     """metrics.json (first), trajectory.npz, the figures, then the TensorBoard events of a finished or stopped run;
-    returns the metrics.json content. ``resolved`` is the resolved config as a plain dict."""
+    returns the metrics.json content. ``resolved`` is the resolved config as a plain dict; ``tb`` the logger that
+    streamed the run's samples (None: the samples are written from ``result`` now)."""
     summary = summarize(result, cfg.sim.batch_size)
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
@@ -129,15 +138,18 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     if cfg.logger.figures and result.time.numel():
         figs = paper_figures(result, out_dir / "figures", title=title)
     if cfg.logger.tensorboard:
-        tb = TensorBoardLogger(out_dir / "tensorboard")
-        if result.time.numel():
+        if tb is None:
+            tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s)
             tb.log_signals(result)
-            tb.log_weights(result, cfg.logger.histograms)
-        tb.log_metric_stats(summary)
-        tb.log_hparams(_hparams(cfg), summary)
-        for tag, path in figs.items():
-            tb.log_figure_png(tag, path)
-        tb.close()
+        try:
+            if result.time.numel():
+                tb.log_histograms(result, cfg.logger.histograms)
+            tb.log_summary(summary)
+            tb.log_hparams(_hparams(cfg), summary)
+            for tag, path in figs.items():
+                tb.log_figure_png(tag, path)
+        finally:
+            tb.close()
     return summary
 
 

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import torch
+from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 
@@ -18,64 +21,134 @@ _RAD = {"x": {"gamma", "chi", "alpha", "beta", "mu", "p", "q", "r"}, "u": {"delt
         "u_cmd": {"delta_e", "delta_a", "delta_r"}}
 _WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
 _ANGLE_SIGNALS = {"x2d", "x3d", "x2c", "x1c", "ref1", "z1", "z2", "z3", "N1", "N2", "N3", "r2", "v3"}
+_BANDS = ("z1", "z2", "z3")  # errors whose spread over the batch is logged as percentiles (deg, deg/s)
+_QUANTILES = torch.tensor([0.05, 0.5, 0.95], dtype=torch.float64)
+
+
+def _scale(name: str, comps: tuple[str, ...]) -> Tensor:
+    """Per-component factor [n] to the logged units: rad -> deg for angles and angular rates, 1 otherwise."""
+    return torch.tensor([180.0 / math.pi if name in _ANGLE_SIGNALS or c in _RAD.get(name, ()) else 1.0 for c in comps],
+                        dtype=torch.float64)
+
+
+def _tags(name: str, comps: tuple[str, ...]) -> list[str]:
+    """The scalar tag of each component of a logged signal."""
+    m = _WEIGHTS.match(name)
+    if m:
+        return [f"weights/{m.group(1)}/{c}" for c in comps]
+    if name.startswith("weight_norm_"):
+        return [f"weights/{name[len('weight_norm_'):]}/{c}_norm" for c in comps]
+    return [f"{name}/{c}" for c in comps]
+
+
+def _layout(signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> dict:
+    """The Custom Scalars layout: command / reference / actual on one chart per channel, every adapted tensor as one
+    multi-line chart per output column, errors with their batch percentile band, surfaces, Lyapunov value."""
+    tracking = {}
+    for comp in ("gamma", "chi"):
+        if "x1c" in signals:
+            tracking[f"{comp} [deg]: command, reference, actual"] = ["Multiline", [f"x1c/{comp}", f"ref1/{comp}",
+                                                                                  f"x/{comp}"]]
+    for comp in ("alpha", "beta", "mu"):
+        tags = ([f"x2c/{comp}"] if "x2c" in signals else []) + [f"x2d/{comp}", f"x/{comp}"]
+        tracking[f"{comp} [deg]: " + ("command, " if "x2c" in signals else "") + "reference x2d, actual"] = [
+            "Multiline", tags]
+    for comp in ("p", "q", "r"):
+        tracking[f"{comp} [deg/s]: virtual control x3d, actual"] = ["Multiline", [f"x3d/{comp}", f"x/{comp}"]]
+    weights = {}
+    for name, (value, comps) in signals.items():
+        m = _WEIGHTS.match(name)
+        if m:
+            columns = sorted({c.rsplit("_", 1)[1] for c in comps}, key=int)
+            for col in columns:
+                weights[f"{m.group(1)} output {col} (environment 0)"] = [
+                    "Multiline", [rf"weights/{m.group(1)}/[a-z]+\d+_{col}$"]]
+    errors = {f"{name} {comp} [deg{'/s' if name == 'z3' else ''}]: batch p05, p50, p95": [
+        "Margin", [f"batch/{name}_{comp}/p50", f"batch/{name}_{comp}/p05", f"batch/{name}_{comp}/p95"]]
+        for name in _BANDS if name in signals for comp in signals[name][1]}
+    errors.update({f"{name} (environment 0)": ["Multiline", [rf"{name}/"]] for name in _BANDS if name in signals})
+    surfaces = {f"{c} [deg]: command, actuator": ["Multiline", [f"u_cmd/{c}", f"u/{c}"]]
+                for c in ("delta_e", "delta_a", "delta_r")}
+    return {"tracking": tracking, "adapted weights": weights, "errors": errors, "surfaces": surfaces,
+            "lyapunov": {"composite Lyapunov value V": ["Multiline", ["lyapunov/V"]]}}
+
+
+def _fmt(v: float | None) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.4g}"
 
 
 class TensorBoardLogger:
-    """Writes a :class:`SimResult` to TensorBoard event files under ``log_dir``.
+    """Writes a run to TensorBoard event files under ``log_dir``, live: :meth:`log_sample` is called by the simulation
+    at every logged sample and the events reach the disk every ``flush_s`` seconds of wall time, so TensorBoard
+    shows the run while it goes.
 
-    Tags: ``<signal>/<component>`` for environment 0 (angles in deg, rates in deg/s; global step =
-    time in ms), ``weights/W3/w<i>_<j>`` per-element traces and ``weights/W3`` histograms of
-    environment 0's step-3 output weights (likewise ``weights/V3``, ``weights/W2``, ...), ``weights/<loop>/<tensor>_norm`` (mean over the batch is in the
-    metrics), ``metrics/<name>/<stat>`` batch statistics, ``figures/<name>`` images, and hparams.
+    Tags (docs/tensorboard.md has the glossary with units): ``<signal>/<component>`` for environment 0 (angles in
+    deg, rates in deg/s; the step is the simulated time in ms), ``weights/W3/w<i>_<j>`` per-element traces (shown
+    together, one chart per output, in the Custom Scalars dashboard) and ``weights/W3`` histograms of environment
+    0's adapted tensors (likewise ``V3``, ``W2``, ...), ``weights/<loop>/<tensor>_norm``, ``batch/<error>/p05``,
+    ``p50``, ``p95`` percentiles over the Monte-Carlo set, ``figures/<name>`` images, the run's metrics as a text
+    summary and in the HParams dashboard.
     """
 
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, flush_s: float = 5.0) -> None:
         self.log_dir = Path(log_dir)
-        self.writer = SummaryWriter(log_dir=str(log_dir))
+        self.writer = SummaryWriter(log_dir=str(log_dir), flush_secs=max(flush_s, 1))
+        self.flush_s, self._flushed = flush_s, time.monotonic()
+        self._layout_written = False
+        self._units: dict[str, tuple[list[str], Tensor]] = {}  # name -> (tags, factor to the logged units)
 
-    def log_signals(self, result: SimResult, env: int = 0) -> None:
-        """Every component of every logged signal of environment ``env``, one point per logged sample."""
-        steps = (result.time * 1000.0).round().long().tolist()
-        for name, sig in result.signals.items():
-            if _WEIGHTS.match(name):
-                continue
-            e = 0 if sig.shape[1] == 1 else env
-            for j, comp in enumerate(result.components[name]):
-                deg = name in _ANGLE_SIGNALS or comp in _RAD.get(name, ())
-                col = (sig[:, e, j].double() * (180.0 / math.pi if deg else 1.0)).tolist()
-                tag = f"weights/{name[len('weight_norm_'):]}/{comp}_norm" if name.startswith("weight_norm_") \
-                    else f"{name}/{comp}"
-                for step, v in zip(steps, col):
-                    self.writer.add_scalar(tag, v, step)
+    def log_sample(self, t: float, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
+        """One logged sample at time ``t`` (s): ``signals`` maps a name to (values [B, n], component names), as the
+        simulation records them. Writes environment 0's components and the batch percentiles of the errors."""
+        step = round(t * 1000.0)
+        if not self._layout_written:
+            self.writer.add_custom_scalars(_layout(signals))
+            self._layout_written = True
+        for name, (value, comps) in signals.items():
+            if name not in self._units:
+                self._units[name] = (_tags(name, comps), torch.ones(len(comps), dtype=torch.float64)
+                                     if _WEIGHTS.match(name) else _scale(name, comps))
+            tags, scale = self._units[name]
+            for tag, v in zip(tags, (value[0].double().cpu() * scale).tolist()):
+                self.writer.add_scalar(tag, v, step)
+            if name in _BANDS and value.shape[0] > 1:
+                q = torch.quantile(value.double() * (180.0 / math.pi), _QUANTILES.to(value.device), dim=0)
+                for j, comp in enumerate(comps):
+                    for stat, v in zip(("p05", "p50", "p95"), q[:, j].tolist()):
+                        self.writer.add_scalar(f"batch/{name}_{comp}/{stat}", v, step)
+        if time.monotonic() - self._flushed >= self.flush_s:
+            self.writer.flush()
+            self._flushed = time.monotonic()
 
-    def log_weights(self, result: SimResult, histograms: int = 50) -> None:
-        """Per-element traces and histograms (``histograms`` evenly spaced samples) of every adapted tensor
-        of environment 0: ``weights/W3`` (the paper's Fig. 7), ``weights/V3``, ``weights/W2``, ... (centres
-        and widths of the fully tuned RBF as their change from the initial grid)."""
+    def log_signals(self, result: SimResult) -> None:
+        """Every logged sample of a finished ``result``, as :meth:`log_sample` writes them during a run."""
+        for i, t in enumerate(result.time.tolist()):
+            self.log_sample(t, {k: (v[i], result.components[k]) for k, v in result.signals.items()})
+
+    def log_histograms(self, result: SimResult, histograms: int = 50) -> None:
+        """Histograms (``histograms`` evenly spaced samples) of every adapted tensor of environment 0:
+        ``weights/W3`` (the paper's Fig. 7), ``weights/V3``, ``weights/W2``, ... (centres and widths of the fully
+        tuned RBF as their change from the initial grid)."""
         steps = (result.time * 1000.0).round().long().tolist()
         for name, sig in result.signals.items():
             m = _WEIGHTS.match(name)
             if not m:
                 continue
-            tag = f"weights/{m.group(1)}"
-            w = sig[:, 0].double()
-            for j, comp in enumerate(result.components[name]):
-                for step, v in zip(steps, w[:, j].tolist()):
-                    self.writer.add_scalar(f"{tag}/{comp}", v, step)
-            n = w.shape[0]
+            w, n = sig[:, 0].double(), sig.shape[0]
             for i in sorted({round(k * (n - 1) / max(histograms - 1, 1)) for k in range(min(histograms, n))}):
-                self.writer.add_histogram(tag, w[i], steps[i])
+                self.writer.add_histogram(f"weights/{m.group(1)}", w[i], steps[i])
 
-    def log_metric_stats(self, summary: dict) -> None:
-        """Batch statistics of metrics.json's channels and control blocks as ``metrics/...`` scalars."""
-        for ch, block in summary["channels"].items():
-            for name, stats in block.items():
-                for stat, v in stats.items():
-                    self.writer.add_scalar(f"metrics/{ch}_{name}/{stat}", v, 0)
-        for name, stats in summary["control"].items():
-            for stat, v in stats.items():
-                self.writer.add_scalar(f"metrics/{name}/{stat}", v, 0)
-        self.writer.add_scalar("metrics/n_diverged", summary["n_diverged"], 0)
+    def log_summary(self, summary: dict) -> None:
+        """The run's metrics (metrics.json's batch statistics) as one markdown table in the Text dashboard."""
+        lines = ["| metric | mean | std | p50 | p95 | max |", "|---|---|---|---|---|---|"]
+        blocks = [(f"{ch} {name}", stats) for ch, block in summary["channels"].items() for name, stats in block.items()]
+        blocks += list(summary["control"].items())
+        for label, st in blocks:
+            lines.append(f"| {label} | " + " | ".join(_fmt(st[k]) for k in ("mean", "std", "p50", "p95", "max")) + " |")
+        head = (f"{summary['n_envs']} environments, {summary['n_diverged']} diverged, "
+                f"{'partial (stopped at t = %.3f s)' % summary['t_end_s'] if summary['partial'] else 'complete'}, "
+                f"{summary['wall_time_s']:.1f} s wall")
+        self.writer.add_text("summary", head + "\n\n" + "\n".join(lines), 0)
 
     def log_hparams(self, hp: dict, summary: dict) -> None:
         """Hyper-parameters and final metrics, for the HParams dashboard of a sweep."""

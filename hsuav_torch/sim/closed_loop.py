@@ -247,7 +247,7 @@ class ControllerPeriod:
 
 
 def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
-             stop: threading.Event | None = None) -> SimResult:
+             stop: threading.Event | None = None, on_sample: Any = None) -> SimResult:
     """Run plant + actuators + controller for a batch and return signals and metrics.
 
     Parameters
@@ -258,6 +258,9 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         the earliest), as a KeyboardInterrupt would: what was simulated is returned, marked ``partial``. The
         command-line app sets it from SIGINT/SIGTERM handlers, so that a signal never interrupts the run halfway
         through an operation.
+    on_sample : optional callable (t [s], signals) called at every logged sample while the run goes, with
+        ``signals`` the sample as recorded: name -> (Tensor [B, n], component names); the app streams it to
+        TensorBoard.
 
     Returns
     -------
@@ -310,7 +313,9 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k == 1 and cfg.sim.compile:  # compiled and checked with the full guards: skip them from now on
                     stance.enter_context(steady_loop())
                 if rec is not None and k % every == 0:
-                    _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl)
+                    sample = _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl)
+                    if on_sample is not None:
+                        on_sample(t, sample)
                 if last:
                     break
                 vehicle.count_exits(out["exits"])
@@ -355,7 +360,8 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], i: int, t: float
 
 
 def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],
-            tel: dict[str, Tensor], ctrl: DynamicSurfaceController) -> None:
+            tel: dict[str, Tensor], ctrl: DynamicSurfaceController) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
+    """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names))."""
     x2 = ("alpha", "beta", "mu")
     sig = {"x": (x, STATE_NAMES), "u": (u, INPUT_NAMES), "u_cmd": (u_cmd, INPUT_NAMES),
            "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),
@@ -383,3 +389,4 @@ def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, 
             comps = tuple(f"{name.lower()}{r}_{c}" for r in range(w0.shape[1]) for c in range(w0.shape[2]))
             sig[f"{name}{i}_env0"] = (w0.flatten(1), comps)
     rec.record(t, **sig)
+    return sig

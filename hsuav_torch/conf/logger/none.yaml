@@ -3,3 +3,4 @@ tensorboard: false
 figures: false
 trajectory: false
 histograms: 50
+flush_s: 5.0
