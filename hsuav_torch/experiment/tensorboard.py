@@ -56,13 +56,13 @@ def _layout(signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> dict:
     for comp in ("p", "q", "r"):
         tracking[f"{comp} [deg/s]: virtual control x3d, actual"] = ["Multiline", [f"x3d/{comp}", f"x/{comp}"]]
     weights = {}
-    for name, (value, comps) in signals.items():
-        m = _WEIGHTS.match(name)
-        if m:
-            columns = sorted({c.rsplit("_", 1)[1] for c in comps}, key=int)
-            for col in columns:
-                weights[f"{m.group(1)} output {col} (environment 0)"] = [
-                    "Multiline", [rf"weights/{m.group(1)}/[a-z]+\d+_{col}$"]]
+    # Step 3's output weights first (the paper's Fig. 7), then the other tensors, step by step.
+    adapted = sorted((m.group(1) for m in map(_WEIGHTS.match, signals) if m), key=lambda t: (-int(t[-1]), t[0] != "W", t))
+    for tensor in adapted:
+        comps = signals[f"{tensor}_env0"][1]
+        what = {"V": "hidden unit", "C": "input"}.get(tensor[:-1], "output")  # the meaning of a column of the tensor
+        for col in sorted({c.rsplit("_", 1)[1] for c in comps}, key=int):
+            weights[f"{tensor} {what} {col} (environment 0)"] = ["Multiline", [rf"weights/{tensor}/[a-z]+\d+_{col}$"]]
     errors = {f"{name} {comp} [deg{'/s' if name == 'z3' else ''}]: batch p05, p50, p95": [
         "Margin", [f"batch/{name}_{comp}/p50", f"batch/{name}_{comp}/p05", f"batch/{name}_{comp}/p95"]]
         for name in _BANDS if name in signals for comp in signals[name][1]}
