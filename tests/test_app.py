@@ -198,3 +198,31 @@ def test_a_terminal_shows_a_progress_bar_per_job_of_a_sweep(tmp_path: Path) -> N
     for job in ("job 0 logger=none,seed=0", "job 1 logger=none,seed=1"):
         assert job in text, text[-2000:]
     assert "1.0/1.0 s simulated" in text
+
+
+def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path: Path, monkeypatch) -> None:
+    """Figures of a batch draw the 5-95 % band of the environments; a channel that is round-off is drawn as zero with
+    a note, not as a 1e-15 signal; Fig. 7 has a legend per output."""
+    import matplotlib
+
+    import hsuav_torch as H
+    from hsuav_torch.experiment import figures
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = 0.5, 4, 0.05
+    cfg.uncertainty.ranges = {"aero": 0.2}
+    result = H.simulate(cfg)
+    drawn = {}
+    real_finish = figures._finish
+
+    def keep(fig, path):
+        drawn[path.stem] = fig.axes[0]
+        return real_finish(fig, path)
+
+    monkeypatch.setattr(figures, "_finish", keep)
+    figures.paper_figures(result, tmp_path)
+    alpha, beta, w3 = drawn["fig3_alpha"], drawn["fig4_beta"], drawn["fig7_W3"]
+    assert any(isinstance(c, matplotlib.collections.PolyCollection) for c in alpha.collections)  # the band
+    assert "5-95 % of the 4 environments" in [t.get_text() for t in alpha.get_legend().get_texts()]
+    assert beta.get_ylim() == (-1.0, 1.0) and any("numerically zero" in t.get_text() for t in beta.texts)
+    assert [t.get_text() for t in w3.get_legend().get_texts()] == [f"output {c} (all 8 units)" for c in "pqr"]

@@ -44,11 +44,27 @@ def _finish(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+# Below this (deg or deg/s) a channel is round-off, not a signal: an unexcited lateral channel is ~1e-15 deg.
+_ZERO_DEG = 1e-9
+
+
 def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str) -> Path:
+    """Command, reference and actual of ``channel`` for environment ``env``; for a batch, the 5-95 % band of the
+    actual over every environment; a channel that is numerically zero is drawn as zero and says so."""
     t = result.time.numpy()
     label, unit = _LABELS[channel]
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
-    ax.plot(t, result.signal("x", channel)[:, env].numpy() * _DEG, lw=1.4, label="actual")
+    every = result.signal("x", channel).double().numpy() * _DEG  # [T, B]
+    if np.abs(every).max() < _ZERO_DEG:
+        ax.plot(t, np.zeros_like(t), lw=1.4, label="actual, command and reference")
+        ax.set_ylim(-1.0, 1.0)
+        ax.text(0.5, 0.6, f"numerically zero (|{channel}| < {np.abs(every).max():.1g} {unit}): not excited by this "
+                "scenario", ha="center", transform=ax.transAxes, fontsize=9)
+        return _label(fig, ax, label, unit, title, path)
+    if every.shape[1] > 1:
+        lo, hi = np.percentile(every, [5.0, 95.0], axis=1)
+        ax.fill_between(t, lo, hi, alpha=0.2, lw=0, label=f"5-95 % of the {every.shape[1]} environments")
+    ax.plot(t, every[:, env], lw=1.4, label="actual")
     if channel in ("gamma", "chi"):
         if "x1c" in result.signals:
             ax.plot(t, result.signal("x1c", channel)[:, env].numpy() * _DEG, "k:", lw=1.2, label="command")
@@ -60,6 +76,10 @@ def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str)
                 label="reference x2d" if "x2c" in result.signals else "virtual control x2d (filtered)")
     else:
         ax.plot(t, result.signal("x3d", channel)[:, env].numpy() * _DEG, "--", lw=1.2, label="virtual control x3d")
+    return _label(fig, ax, label, unit, title, path)
+
+
+def _label(fig: plt.Figure, ax: plt.Axes, label: str, unit: str, title: str, path: Path) -> Path:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"{label} [{unit}]")
     ax.set_title(title, fontsize=9)
@@ -73,8 +93,14 @@ def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
     t = result.time.numpy()
     if "W3_env0" in result.signals:
         w = result.signals["W3_env0"][:, 0].numpy()
-        ax.plot(t, w, lw=0.9)
+        comps = result.components["W3_env0"]  # "w<unit>_<output>"
+        outputs = ("p", "q", "r")
+        for j, comp in enumerate(comps):
+            unit, out = comp[1:].split("_")
+            ax.plot(t, w[:, j], lw=0.9, color=f"C{int(out)}", alpha=0.8,
+                    label=f"output {outputs[int(out)]} (all {len(comps) // 3} units)" if unit == "0" else None)
         ax.set_ylabel("elements of Ŵ3 [-]")
+        ax.legend(fontsize=8, title="one line per hidden unit / centre", title_fontsize=8)
     else:
         ax.text(0.5, 0.5, "step 3 has no approximator (approximator=none)", ha="center", transform=ax.transAxes)
     ax.set_xlabel("time [s]")
