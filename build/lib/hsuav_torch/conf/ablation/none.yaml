@@ -1,2 +1,0 @@
-# @package _global_
-# No ablation: the configuration as composed.

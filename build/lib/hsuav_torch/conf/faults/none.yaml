@@ -1,2 +1,0 @@
-# No faults.
-envs: []

@@ -1,3 +1,0 @@
-tensorboard: true
-figures: true
-histograms: 50

@@ -1,2 +1,0 @@
-ranges: {}
-distribution: uniform

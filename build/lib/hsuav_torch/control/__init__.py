@@ -1,1 +1,0 @@
-"""Control: command prefilter, dynamic-surface filters, the three-step backstepping controller."""

@@ -1,1 +1,0 @@
-"""The experiment layer: Hydra app, provenance, TensorBoard logging and figures."""

@@ -1,1 +1,0 @@
-"""Integration, closed-loop simulation, results and metrics."""
