@@ -194,6 +194,7 @@ class LoggerConfig:
     trajectory: bool = True  # trajectory.npz: the logged signals, redrawn by hsuav-plot without simulating
     histograms: int = 50  # W3 histograms over the run
     flush_s: float = 5.0  # s of wall time between writes of the TensorBoard events while a run goes
+    weight_elements: bool = True  # a trace per adapted weight (the multi-line W3 charts); false: histograms, norms
 
 
 @dataclass

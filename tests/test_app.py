@@ -226,3 +226,19 @@ def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path
     assert "5-95 % of the 4 environments" in [t.get_text() for t in alpha.get_legend().get_texts()]
     assert beta.get_ylim() == (-1.0, 1.0) and any("numerically zero" in t.get_text() for t in beta.texts)
     assert [t.get_text() for t in w3.get_legend().get_texts()] == [f"output {c} (all 8 units)" for c in "pqr"]
+
+
+def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
+    import hsuav_torch as H
+    from hsuav_torch.experiment.tensorboard import TensorBoardLogger
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.log_dt = 0.1, 0.05
+    tb = TensorBoardLogger(tmp_path, weight_elements=False)
+    tb.log_signals(H.simulate(cfg))
+    tb.close()
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert "x/alpha" in tags and "weights/loop3/W_norm" in tags
+    assert not any(re.match(r"weights/[WV]\d/", t) for t in tags)

@@ -91,7 +91,8 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
             bar.refresh()
 
     # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end.
-    tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s) if cfg.logger.tensorboard else None
+    tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s, cfg.logger.weight_elements) \
+        if cfg.logger.tensorboard else None
     try:
         result = simulate(cfg, progress=progress, stop=stop, on_sample=tb.log_sample if tb is not None else None)
     except BaseException:
@@ -139,7 +140,7 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
         figs = paper_figures(result, out_dir / "figures", title=title)
     if cfg.logger.tensorboard:
         if tb is None:
-            tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s)
+            tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s, cfg.logger.weight_elements)
             tb.log_signals(result)
         try:
             if result.time.numel():

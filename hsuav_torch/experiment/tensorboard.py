@@ -87,11 +87,12 @@ class TensorBoardLogger:
     together, one chart per output, in the Custom Scalars dashboard) and ``weights/W3`` histograms of environment
     0's adapted tensors (likewise ``V3``, ``W2``, ...), ``weights/<loop>/<tensor>_norm``, ``batch/<error>/p05``,
     ``p50``, ``p95`` percentiles over the Monte-Carlo set, ``figures/<name>`` images, the run's metrics as a text
-    summary and in the HParams dashboard.
+    summary and in the HParams dashboard. ``weight_elements=False`` leaves out the per-element traces (and their
+    charts): the adapted tensors then appear as histograms and norms only.
     """
 
-    def __init__(self, log_dir: Path, flush_s: float = 5.0) -> None:
-        self.log_dir = Path(log_dir)
+    def __init__(self, log_dir: Path, flush_s: float = 5.0, weight_elements: bool = True) -> None:
+        self.log_dir, self.weight_elements = Path(log_dir), weight_elements
         self.writer = SummaryWriter(log_dir=str(log_dir), flush_secs=max(flush_s, 1))
         self.flush_s, self._flushed = flush_s, time.monotonic()
         self._layout_written = False
@@ -101,6 +102,8 @@ class TensorBoardLogger:
         """One logged sample at time ``t`` (s): ``signals`` maps a name to (values [B, n], component names), as the
         simulation records them. Writes environment 0's components and the batch percentiles of the errors."""
         step = round(t * 1000.0)
+        if not self.weight_elements:  # the adapted tensors then appear as histograms and norms only
+            signals = {k: v for k, v in signals.items() if not _WEIGHTS.match(k)}
         if not self._layout_written:
             self.writer.add_custom_scalars(_layout(signals))
             self._layout_written = True

@@ -3,3 +3,4 @@ figures: true
 trajectory: true
 histograms: 50
 flush_s: 5.0   # s of wall time between writes of the events while a run goes (live TensorBoard)
+weight_elements: true  # a trace per adapted weight (the W3 charts); false: histograms and norms only
