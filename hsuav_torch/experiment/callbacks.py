@@ -55,7 +55,11 @@ class SweepInterrupt(Callback):
         if self._requested:  # not the marker's existence: a job that got the same Ctrl-C may have written it first
             raise KeyboardInterrupt(f"signal {signum}")
         self._requested = True
-        self.marker.parent.mkdir(parents=True, exist_ok=True)
-        self.marker.write_text(f"signal {signum}\n")
+        try:
+            self.marker.parent.mkdir(parents=True, exist_ok=True)
+            self.marker.write_text(f"signal {signum}\n")
+        except OSError as err:  # never raise from a signal handler: the jobs that got the signal still stop
+            log.error("could not write %s to stop the other jobs: %s", self.marker, err)
+            return
         log.warning("signal %d: every job stops after its current controller period and writes its partial results; "
                     "jobs not started are skipped (again to abort at once)", signum)
