@@ -178,10 +178,10 @@ def main(cfg: DictConfig) -> None:
                 raise SweepStopped("not started: the sweep was asked to stop before this job began")
             summary = run_experiment(cfg, out_dir, stop.event)
         except KeyboardInterrupt:
-            log.error("interrupted again while writing the outputs to %s: every file there is complete (metrics.json "
-                      "is written first), the ones not reached are missing", out_dir)
-            sys.exit(128 + (stop.signum or signal.SIGINT))
+            _interrupted_again(out_dir, stop)
         except Exception as err:
+            if stop.again:  # the second signal, turned into another error where it landed (e.g. ImportError)
+                _interrupted_again(out_dir, stop)
             _record_failure(out_dir, err)
             if isinstance(err, HsuavError):
                 raise JobError(f"{type(err).__name__}: {err}") from err
@@ -192,6 +192,13 @@ def main(cfg: DictConfig) -> None:
         if marker is not None:
             raise JobError(message)  # a failed job of the sweep, which goes on to skip the jobs not started
         sys.exit(128 + (stop.signum or signal.SIGINT))
+
+
+def _interrupted_again(out_dir: Path, stop: "StopOnSignal") -> None:
+    """Exit 128 + the signal after a second SIGINT/SIGTERM, which interrupts at once."""
+    log.error("interrupted again while writing the outputs to %s: every file there is complete (metrics.json is "
+              "written first), the ones not reached are missing", out_dir)
+    sys.exit(128 + (stop.signum or signal.SIGINT))
 
 
 def _record_failure(out_dir: Path, err: BaseException) -> None:
@@ -227,10 +234,12 @@ class StopOnSignal:
 
     With a sweep's stop ``marker`` (a multirun job), a signal also creates the marker, so that the sweep's other
     jobs stop too, and the appearance of the marker (a signal to the sweep's parent or to another job) sets
-    ``event`` as a signal would; a thread looks for it every ``poll`` seconds."""
+    ``event`` as a signal would; a thread looks for it every ``poll`` seconds. ``again`` is True once a second
+    signal has interrupted."""
 
     def __init__(self, marker: Path | None = None, poll: float = 0.5) -> None:
         self.event, self.signum, self.marker, self.poll = threading.Event(), None, marker, poll
+        self.again = False
         self._previous: dict = {}
         self._done = threading.Event()
 
@@ -253,6 +262,7 @@ class StopOnSignal:
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.event.is_set() and self.signum is not None:
+            self.again = True
             raise KeyboardInterrupt(f"signal {signum}")
         self.signum = signum
         self.event.set()

@@ -12,6 +12,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+# The backend is loaded now, not at the first figure: a Ctrl-C landing in its module initialisation while the
+# outputs are written would surface as an ImportError.
+import matplotlib.backends.backend_agg  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
