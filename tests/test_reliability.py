@@ -180,7 +180,7 @@ def test_an_oversized_approximator_is_named() -> None:
     assert parts["approximator loop2"][1] == 27 * 3 * 4 * 8  # W [27, 3] per environment, 4x for the temporaries
 
 
-def test_commands_of_a_long_run_are_streamed_and_checked() -> None:
+def test_commands_of_a_long_run_are_streamed_and_checked(monkeypatch) -> None:
     """A run of 10^12 controller periods starts at once (nothing is tabulated up front); a command outside the flight
     envelope beyond the periods checked at start-up is refused when the run reaches it, with the key named."""
     from hsuav_torch.sim.closed_loop import CommandStream, as_experiment_config, build
@@ -192,6 +192,13 @@ def test_commands_of_a_long_run_are_streamed_and_checked() -> None:
     stream = CommandStream(scenario, tr, cfg, 10**12, like, chunk=64, check_periods=128)
     late = 10**12 - 1
     assert stream[late].shape == (len(stream.names),) and torch.equal(stream[5], stream[5])
+    evaluated = []
+    real = CommandStream._evaluate
+    monkeypatch.setattr(CommandStream, "_evaluate", lambda self, i: evaluated.append(i) or real(self, i))
+    exact = CommandStream(scenario, tr, cfg, 128, like, chunk=64, check_periods=1024)  # a whole number of chunks
+    assert [exact[k].shape for k in range(128)] == [(len(exact.names),)] * 128
+    assert evaluated == [0, 1]  # checked at start-up, read by the run without evaluating again
+    monkeypatch.undo()
     cfg.scenario.params = {"alpha_steps_deg": [[1.0, 0.25], [5.0, 3.0]]}  # +3 deg at 5 s: beyond the trimmable range
     scenario = get_scenario("manoeuvre", cfg.scenario.params)
     stream = CommandStream(scenario, tr, cfg, 10**6, like, chunk=64, check_periods=128)  # 0.26 s checked: fine

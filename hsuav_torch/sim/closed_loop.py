@@ -103,8 +103,9 @@ class CommandStream:
     one row and runs no Python per command, and a long run tabulates nothing up front.
 
     Every row is checked against the flight envelope the controller can fly when it is evaluated
-    (:class:`ConfigError` naming ``scenario.params`` if not). The constructor checks the first ``check_periods``
-    periods (all of a run up to ~9 min of simulated time at 500 Hz), so that a bad scenario fails at start-up."""
+    (:class:`ConfigError` naming ``scenario.params`` if not). The constructor evaluates and checks the first
+    ``check_periods`` periods (all of a run up to ~9 min of simulated time at 500 Hz), so that a bad scenario
+    fails at start-up; the run then reads those chunks instead of evaluating them again."""
 
     def __init__(self, scenario, tr, cfg: ExperimentConfig, n_periods: int, like: Tensor, chunk: int = 4096,
                  check_periods: int = 2**18) -> None:
@@ -117,18 +118,19 @@ class CommandStream:
                        "beta_c": (-math.radians(5.0), math.radians(5.0)),
                        "gamma_c": (-math.radians(5.0), math.radians(5.0))}
         self._index, self._rows = -1, like.new_empty(0)
-        for i in range(min(n_periods, check_periods) // chunk + 1):
-            self._evaluate(i)
+        self._checked = {i: self._evaluate(i) for i in range(math.ceil(min(n_periods, check_periods) / chunk))}
 
     def __getitem__(self, k: int) -> Tensor:
         if not 0 <= k < self.n_periods:
             raise IndexError(f"controller period {k} outside [0, {self.n_periods})")
         i = k // self.chunk
         if i != self._index:
-            self._evaluate(i)
+            rows = self._checked.pop(i, None)  # checked at start-up: not evaluated again, and released once read
+            self._index, self._rows = i, rows if rows is not None else self._evaluate(i)
         return self._rows[k - i * self.chunk]
 
-    def _evaluate(self, i: int) -> None:
+    def _evaluate(self, i: int) -> Tensor:
+        """The rows [chunk, n] of chunk ``i``, checked against the envelope."""
         ks = range(i * self.chunk, min((i + 1) * self.chunk, self.n_periods))
         times = [k * self.dt for k in ks]
         names, rows = command_table(self.scenario, self.tr, times, self.like)
@@ -143,7 +145,7 @@ class CommandStream:
                               f"commands inside the flight envelope: {name} = {math.degrees(v):.4g} deg at "
                               f"t = {t:.3f} s is outside [{math.degrees(lo[j]):.4g}, {math.degrees(hi[j]):.4g}] deg "
                               f"(controller.alpha_min_deg/alpha_max_deg, mu_max_deg; |beta|, |gamma| <= 5 deg)")
-        self._index, self._rows = i, rows
+        return rows
 
 
 def commands_from_row(names: tuple[str, ...], row: Tensor, mode: str, B: int) -> dict[str, Tensor]:
