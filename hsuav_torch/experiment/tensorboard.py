@@ -13,21 +13,19 @@ from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 
-from ..sim.result import SimResult
+from ..sim.result import SimResult, signal_units
 
 __all__ = ["TensorBoardLogger"]
 
-_RAD = {"x": {"gamma", "chi", "alpha", "beta", "mu", "p", "q", "r"}, "u": {"delta_e", "delta_a", "delta_r"},
-        "u_cmd": {"delta_e", "delta_a", "delta_r"}}
 _WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
-_ANGLE_SIGNALS = {"x2d", "x3d", "x2c", "x1c", "ref1", "z1", "z2", "z3", "N1", "N2", "N3", "r2", "v3"}
 _BANDS = ("z1", "z2", "z3")  # errors whose spread over the batch is logged as percentiles (deg, deg/s)
 _QUANTILES = torch.tensor([0.05, 0.5, 0.95], dtype=torch.float64)
 
 
 def _scale(name: str, comps: tuple[str, ...]) -> Tensor:
-    """Per-component factor [n] to the logged units: rad -> deg for angles and angular rates, 1 otherwise."""
-    return torch.tensor([180.0 / math.pi if name in _ANGLE_SIGNALS or c in _RAD.get(name, ()) else 1.0 for c in comps],
+    """Per-component factor [n] to the logged units: rad -> deg for angles and their rates (the components whose
+    unit in :func:`~hsuav_torch.sim.result.signal_units` is rad, rad/s or rad/s^2), 1 otherwise."""
+    return torch.tensor([180.0 / math.pi if u.startswith("rad") else 1.0 for u in signal_units(name, comps)],
                         dtype=torch.float64)
 
 
@@ -109,8 +107,7 @@ class TensorBoardLogger:
             self._layout_written = True
         for name, (value, comps) in signals.items():
             if name not in self._units:
-                self._units[name] = (_tags(name, comps), torch.ones(len(comps), dtype=torch.float64)
-                                     if _WEIGHTS.match(name) else _scale(name, comps))
+                self._units[name] = (_tags(name, comps), _scale(name, comps))
             tags, scale = self._units[name]
             for tag, v in zip(tags, (value[0].double().cpu() * scale).tolist()):
                 self.writer.add_scalar(tag, v, step)

@@ -7,7 +7,26 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-__all__ = ["SimResult", "SignalRecorder"]
+from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
+
+__all__ = ["SimResult", "SignalRecorder", "signal_units"]
+
+_STATE_UNITS = dict(zip(STATE_NAMES, ("m", "m", "m", "m/s", "rad", "rad", "rad", "rad", "rad", "rad/s", "rad/s",
+                                      "rad/s")))
+_INPUT_UNITS = dict(zip(INPUT_NAMES, ("rad", "rad", "rad", "-")))
+# Units of a signal's components by signal name; N_i and the robust terms have the units of z_i per second.
+_SIGNAL_UNITS = {"x2c": "rad", "x2d": "rad", "z2": "rad", "x1c": "rad", "ref1": "rad", "z1": "rad",
+                 "x3d": "rad/s", "z3": "rad/s", "N1": "rad/s", "N2": "rad/s", "r2": "rad/s",
+                 "N3": "rad/s^2", "v3": "rad/s^2", "lyapunov": "-"}
+
+
+def signal_units(name: str, components: tuple[str, ...]) -> list[str]:
+    """The unit of each component of the logged signal ``name`` (adapted weights and their norms: "-")."""
+    if name == "x":
+        return [_STATE_UNITS[c] for c in components]
+    if name in ("u", "u_cmd"):
+        return [_INPUT_UNITS[c] for c in components]
+    return [_SIGNAL_UNITS.get(name, "-")] * len(components)
 
 
 @dataclass
