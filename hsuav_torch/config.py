@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from . import _checks
 from .errors import ConfigError
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
@@ -241,7 +242,7 @@ def validate(cfg: ExperimentConfig) -> None:
             walk(key, v)
 
     walk("", cfg)
-    if not (isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and 0 <= cfg.seed < 2**63):
+    if not _checks.is_integer(cfg.seed, 0, 2**63):
         raise ConfigError("seed", cfg.seed, "an integer in [0, 2**63)")
     c, s = cfg.controller, cfg.sim
     for key in ("dt", "k1", "k2", "k3", "tau2", "tau3", "tau_delta", "k_v", "prefilter_omega", "prefilter_zeta"):
@@ -293,8 +294,7 @@ def validate(cfg: ExperimentConfig) -> None:
     if s.env_ids:
         if len(s.env_ids) != s.batch_size:
             raise ConfigError("sim.batch_size", s.batch_size, f"len(sim.env_ids) = {len(s.env_ids)}")
-        if any(not isinstance(i, int) or isinstance(i, bool) or i < 0 for i in s.env_ids) or \
-                len(set(s.env_ids)) != len(s.env_ids):
+        if not all(_checks.is_integer(i, 0) for i in s.env_ids) or len(set(s.env_ids)) != len(s.env_ids):
             raise ConfigError("sim.env_ids", list(s.env_ids), "distinct environment indices >= 0")
     if not (s.device == "cpu" or s.device.startswith("cuda")):
         raise ConfigError("sim.device", s.device, "'cpu' or 'cuda[:N]'")

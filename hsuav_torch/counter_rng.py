@@ -15,14 +15,23 @@ and under ``torch.compile``. Uniforms have 32-bit resolution; normals come from 
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import torch
 from torch import Tensor
 
-__all__ = ["hash32", "uniform", "normal"]
+__all__ = ["hash32", "uniform", "normal", "environment_indices"]
 
 _M32 = 0xFFFFFFFF
 _M16 = 0xFFFF
+
+
+def environment_indices(batch_size: int, env_ids: Sequence[int] | None = None) -> Tensor:
+    """The environment index of each batch position, int64 [B]: ``env_ids``, or 0 .. B - 1 when None. With the seed,
+    the key of every draw of an environment."""
+    if env_ids is None:
+        return torch.arange(batch_size, dtype=torch.int64)
+    return torch.as_tensor(list(env_ids), dtype=torch.int64)
 
 
 def _mul32(x: Tensor, c: int) -> Tensor:

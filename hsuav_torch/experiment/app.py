@@ -69,8 +69,8 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
 
     The outputs of an earlier run in ``out_dir`` are removed first and the directory is checked to be writable,
-    before the config is validated and anything is simulated. metrics.json is written first, then the figures, then
-    the events, each file atomically. ``stop`` (optional) ends the simulation early when set (see
+    before the config is validated and anything is simulated. The TensorBoard events are written while the run goes;
+    after it, metrics.json first, then trajectory.npz and the figures, each file atomically. ``stop`` (optional) ends the simulation early when set (see
     :func:`~hsuav_torch.sim.closed_loop.simulate`); the outputs are then written for what was simulated. Returns
     the metrics.json content.
     """

@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from ..config import FaultConfig
-from ..counter_rng import normal
+from ..counter_rng import environment_indices, normal
 from ..vehicle.dynamics import STATE_NAMES
 
 __all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
@@ -37,7 +37,7 @@ class Faults:
     def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device, seed: int,
                  env_ids: Sequence[int] | None = None) -> None:
         self.cfg = cfg
-        ids = torch.arange(batch_size) if env_ids is None else torch.as_tensor(list(env_ids), dtype=torch.int64)
+        ids = environment_indices(batch_size, env_ids)
         mask = torch.isin(ids, torch.as_tensor(list(cfg.envs), dtype=torch.int64)) if cfg.envs else \
             torch.ones(batch_size, dtype=torch.bool)
         mask = mask.to(device)

@@ -19,7 +19,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from ..counter_rng import normal, uniform
+from ..counter_rng import environment_indices, normal, uniform
 from ..errors import ConfigError
 
 __all__ = ["AERO_GROUPS", "PHYSICAL_PARAMS", "UNCERTAIN_NAMES", "ALIASES", "UncertaintySpec", "sample_multipliers"]
@@ -121,8 +121,7 @@ def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
     """
     if batch_size < 1:
         raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
-    ids = torch.arange(batch_size, dtype=torch.int64) if env_ids is None else torch.as_tensor(list(env_ids),
-                                                                                               dtype=torch.int64)
+    ids = environment_indices(batch_size, env_ids)
     if ids.shape != (batch_size,):
         raise ConfigError("sim.env_ids", ids.tolist(), f"{batch_size} environment indices, one per environment")
     ranges = spec.expanded() if spec is not None else dict.fromkeys(UNCERTAIN_NAMES, 0.0)
