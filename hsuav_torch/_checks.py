@@ -17,7 +17,9 @@ from torch import Tensor
 from .errors import ArgumentError, ConfigError
 
 __all__ = ["FLOAT_DTYPES", "describe", "is_real", "is_integer", "float_dtype", "device", "signal", "finite",
-           "batch", "real_tensor"]
+           "batch", "real_tensor", "batch_parameter", "Parameter"]
+
+Parameter = float | Tensor  # a number a run may vary: one value for every environment, or a tensor [B] of values
 
 FLOAT_DTYPES = (torch.float32, torch.float64)
 
@@ -127,3 +129,26 @@ def real_tensor(name: str, value: object, expected: str, dtype: torch.dtype | No
     if isinstance(value, bool) or t.dtype == torch.bool or t.is_complex():
         raise ArgumentError(name, describe(value), expected)
     return t
+
+
+def batch_parameter(key: str, value: object, batch_size: int, dtype: torch.dtype, device: torch.device,
+                    valid: Callable[[float], bool], expected: str) -> Tensor:
+    """A number a run may vary, as a tensor [B] on ``device`` with ``dtype``: ``value`` is a real number (every
+    environment) or a tensor of shape [] or [B] (one value per environment, e.g. the points of a parameter grid).
+
+    Parameters live in tensors, not Python floats, so that a compiled controller period reads them as inputs and one
+    graph serves every value. Raises :class:`ConfigError` naming ``key`` (and the first offending environment) when
+    a value is not finite or ``valid`` fails for it; ``expected`` says what is allowed."""
+    if isinstance(value, Tensor):
+        if value.dim() > 1 or value.dim() == 1 and value.shape[0] not in (1, batch_size) or not (
+                value.dtype.is_floating_point or value.dtype in (torch.int32, torch.int64)):
+            raise ConfigError(key, describe(value), f"{expected}: a real tensor of shape [] or [{batch_size}]")
+        host = value.detach().to("cpu", torch.float64).reshape(-1)
+        bad = [i for i, v in enumerate(host.tolist()) if not (math.isfinite(v) and valid(v))]
+        if bad:
+            where = f" (environment {bad[0]})" if host.numel() > 1 else ""
+            raise ConfigError(key, float(host[bad[0]]), f"{expected}{where}")
+        return value.detach().to(device=device, dtype=dtype).reshape(-1).expand(batch_size).contiguous()
+    if not is_real(value, valid):
+        raise ConfigError(key, value, expected)
+    return torch.full((batch_size,), float(value), dtype=dtype, device=device)

@@ -2,7 +2,8 @@
 
     python -m hsuav_torch.compare runs/multirun/<date>/<time> [--by KEY ...] [--complete-only] [--out DIR]
 
-Every job directory holding a ``metrics.json`` is one run. Runs are grouped by the overridden
+Every job directory holding a ``metrics.json`` is one run, and every point of a job's parameter grid
+(``grid=...``, metrics.json's ``grid.points``) is one run with the point's values as overrides. Runs are grouped by the overridden
 config values that differ between jobs (seed excluded), or by the ``--by`` keys (e.g.
 ``approximator`` or ``ablation``; an overridden key or a key of metrics.json's ``config``). Per group
 and metric it reports mean +- std over seeds *and* environments of the per-environment values of the
@@ -95,7 +96,7 @@ def collect(sweep: Path) -> tuple[list[dict], list[dict]]:
         if m.exists():
             metrics, error = _read_metrics(m)
             if metrics is not None:
-                runs.append({"dir": job, "overrides": ov, "metrics": metrics})
+                runs += _grid_points(job, ov, metrics)
             else:
                 failures.append({"dir": job, "overrides": ov, "error": error})
         else:
@@ -104,6 +105,29 @@ def collect(sweep: Path) -> tuple[list[dict], list[dict]]:
             text = err.read_text() if err.exists() else (logs[0].read_text()[-2000:] if logs else "no metrics.json")
             failures.append({"dir": job, "overrides": ov, "error": text.strip().splitlines()[-1] if text.strip() else ""})
     return runs, failures
+
+
+def _grid_points(job: Path, overrides: dict[str, str], metrics: dict) -> list[dict]:
+    """The runs of one job: the job itself, or one run per point of its parameter grid (metrics.json's
+    ``grid.points``), with the point's values as overrides and in its config, as if each point were a job."""
+    grid = metrics.get("grid")
+    if not isinstance(grid, dict) or not isinstance(grid.get("points"), list):
+        return [{"dir": job, "overrides": overrides, "metrics": metrics}]
+    runs = []
+    for point in grid["points"]:
+        values = point.get("values") or {}
+        config = json.loads(json.dumps(metrics.get("config") or {}))
+        for key, value in values.items():
+            node = config
+            *path, name = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[name] = value
+        ov = {k: v for k, v in overrides.items() if not k.startswith("grid.")}
+        ov.update({k: f"{v:g}" for k, v in values.items()})
+        runs.append({"dir": job, "overrides": ov, "grid_point": point.get("label"),
+                     "metrics": {**point, "config": config, "seed": metrics.get("seed")}})
+    return runs
 
 
 def _config_keys(node: Any, prefix: str = "") -> set[str]:
@@ -180,7 +204,8 @@ def _fmt(v: np.ndarray) -> str:
 
 
 def _job(r: dict) -> str:
-    return f"`{r['dir'].name}` ({' '.join(f'{k}={v}' for k, v in r['overrides'].items())})"
+    point = f", grid point {r['grid_point']}" if r.get("grid_point") else ""
+    return f"`{r['dir'].name}`{point} ({' '.join(f'{k}={v}' for k, v in r['overrides'].items())})"
 
 
 def _partial_note(m: dict) -> str:

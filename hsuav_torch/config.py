@@ -17,7 +17,7 @@ from .errors import ConfigError
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ControllerConfig", "ScenarioConfig", "SimConfig",
            "EnvelopeConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "FaultConfig", "LoggerConfig", "ExperimentConfig",
-           "validate", "env_ids"]
+           "validate", "env_ids", "batch_size"]
 
 
 @dataclass
@@ -200,6 +200,10 @@ class LoggerConfig:
 
 @dataclass
 class ExperimentConfig:
+    """A run. ``grid`` (optional) varies controller and approximator numbers in one batch: ``{"controller.k2": [8, 11,
+    14], ...}`` (or nested, ``{"controller": {"k2": [...]}}``) flies every combination with ``sim.batch_size``
+    environments each (:mod:`hsuav_torch.sim.grid`)."""
+
     seed: int = 0
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
@@ -210,6 +214,7 @@ class ExperimentConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    grid: dict[str, Any] = field(default_factory=dict)
 
 
 def _finite(key: str, v: Any) -> None:
@@ -345,11 +350,40 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("actuator.max_deflection_deg", cfg.actuator.max_deflection_deg,
                           "a limit <= 20 deg, the validity range of the control-increment fits")
     _validate_faults(cfg)
+    _validate_grid(cfg)
+
+
+def _validate_grid(cfg: ExperimentConfig) -> None:
+    """The grid's keys and lists (:func:`~hsuav_torch.sim.grid.parameter_grid`), and every point as a config of its
+    own: a value out of its range is reported as ``grid.<key>``."""
+    from .sim.grid import parameter_grid, point_config
+
+    grid = parameter_grid(cfg)
+    for point in grid.points if grid is not None else ():
+        try:
+            validate(point_config(cfg, point))
+        except ConfigError as err:
+            if err.key in point:
+                raise ConfigError(f"grid.{err.key}", err.value, err.expected) from None
+            raise
+
+
+def batch_size(cfg: ExperimentConfig) -> int:
+    """The environments of a run: ``sim.batch_size`` times the number of points of its grid (1 without one)."""
+    from .sim.grid import parameter_grid
+
+    grid = parameter_grid(cfg)
+    return cfg.sim.batch_size * (grid.size if grid is not None else 1)
 
 
 def env_ids(cfg: ExperimentConfig) -> Sequence[int]:
-    """The environment indices of a run: ``sim.env_ids``, or ``range(batch_size)`` (lazy: B may be huge)."""
-    return list(cfg.sim.env_ids) or range(cfg.sim.batch_size)
+    """The environment indices of a run's batch positions: ``sim.env_ids``, or ``range(sim.batch_size)`` (lazy: B may
+    be huge), repeated for every point of its grid (each point flies the same environments)."""
+    from .sim.grid import parameter_grid
+
+    ids = list(cfg.sim.env_ids) or range(cfg.sim.batch_size)
+    grid = parameter_grid(cfg)
+    return ids if grid is None else grid.environment_ids(ids)
 
 
 def _validate_faults(cfg: ExperimentConfig) -> None:

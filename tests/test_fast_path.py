@@ -33,6 +33,16 @@ def test_compiled_path_equals_eager_path() -> None:
     assert not torch.equal(other_eager.metrics["alpha_rms_deg"], eager.metrics["alpha_rms_deg"])
     torch.testing.assert_close(other_fast.metrics["alpha_rms_deg"], other_eager.metrics["alpha_rms_deg"],
                                rtol=1e-8, atol=1e-14)
+    # Gains and adaptation gains are tensors the graph reads: other values fly with the same graph, no recompile.
+    graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+    tuned = [_cfg(c, log_dt=0.0) for c in (False, True)]
+    for cfg in tuned:
+        cfg.controller.k2, cfg.controller.tau3, cfg.approximator.loop3.gamma_w = 12.0, 0.03, 3.0
+    tuned_eager, tuned_fast = (H.simulate(cfg) for cfg in tuned)
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == graphs
+    assert not torch.equal(tuned_eager.metrics["alpha_rms_deg"], eager.metrics["alpha_rms_deg"])
+    torch.testing.assert_close(tuned_fast.metrics["alpha_rms_deg"], tuned_eager.metrics["alpha_rms_deg"],
+                               rtol=1e-8, atol=1e-14)
 
 
 def test_logging_does_not_change_the_run() -> None:

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 
 from .. import _checks
+from .._checks import Parameter
 from ..errors import ConfigError
 from ..fast_path import small_sum
 
@@ -27,18 +28,20 @@ class Approximator(nn.Module):
     ----------
     n_in, n_out : int, input and output sizes (X: [B, n_in], N and z: [B, n_out]).
     batch_size : int, B.
-    gamma_w : float, adaptation gain of the output weights W (Gamma_w = gamma_w I).
-    sigma_w : float, leakage of W (sigma- or e-modification).
+    gamma_w : float or Tensor [B], adaptation gain of the output weights W (Gamma_w = gamma_w I).
+    sigma_w : float or Tensor [B], leakage of W (sigma- or e-modification).
     modification : ``"sigma"`` (W_dot += -Gamma sigma W), ``"e"`` (-Gamma sigma |z| W) or ``"none"``.
     normalize : bool, divide the gains by 1 + |S|^2 (normalised adaptation).
-    eta : float, robust-term gain divisor (v = z (...)/eta).
-    c0 : float, the constant of the robust term (1/2 in steps 1-2, 2 in step 3, DESIGN.md s. 4).
+    eta : float or Tensor [B], robust-term gain divisor (v = z (...)/eta).
+    c0 : float or Tensor [B], the constant of the robust term (1/2 in steps 1-2, 2 in step 3, DESIGN.md s. 4).
+    The gains, leakages, eta and c0 are stored as buffers [B] (one value per environment, e.g. the points of a
+    parameter grid), so that a compiled period reads them as inputs: a new value needs no new graph.
     robust : bool, include the robust term (an ablation switch).
     dtype : torch.float32 or torch.float64.  device : torch.device, str or None (CPU).
     """
 
-    def __init__(self, n_in: int, n_out: int, batch_size: int, gamma_w: float = 10.0, sigma_w: float = 0.01,
-                 modification: str = "sigma", normalize: bool = False, eta: float = 1.0, c0: float = 0.5,
+    def __init__(self, n_in: int, n_out: int, batch_size: int, gamma_w: Parameter = 10.0, sigma_w: Parameter = 0.01,
+                 modification: str = "sigma", normalize: bool = False, eta: Parameter = 1.0, c0: Parameter = 0.5,
                  robust: bool = True, dtype: torch.dtype = torch.float64,
                  device: torch.device | str | None = None) -> None:
         super().__init__()
@@ -49,15 +52,20 @@ class Approximator(nn.Module):
         self.device = _checks.device("approximator.device", device)
         if modification not in MODIFICATIONS:
             raise ConfigError("approximator.modification", modification, f"one of {list(MODIFICATIONS)}")
-        for key, v in (("gamma_w", gamma_w), ("eta", eta)):
-            if not _checks.is_real(v, lambda g: g > 0):
-                raise ConfigError(f"approximator.{key}", v, "a positive finite number")
-        for key, v in (("sigma_w", sigma_w), ("c0", c0)):
-            if not _checks.is_real(v, lambda g: g >= 0):
-                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
         self.n_in, self.n_out, self.batch_size = n_in, n_out, batch_size
-        self.gamma_w, self.sigma_w, self.modification = float(gamma_w), float(sigma_w), modification
-        self.normalize, self.eta, self.c0, self.use_robust = bool(normalize), float(eta), float(c0), bool(robust)
+        self.modification, self.normalize, self.use_robust = modification, bool(normalize), bool(robust)
+        self._parameters_as_buffers(positive={"gamma_w": gamma_w, "eta": eta}, non_negative={"sigma_w": sigma_w, "c0": c0})
+
+    def _parameters_as_buffers(self, positive: dict[str, Parameter] | None = None,
+                               non_negative: dict[str, Parameter] | None = None) -> None:
+        """Register the gains and leakages by name as buffers [B] (a number: every environment; a tensor [B]: one per
+        environment), checked: ``positive`` ones > 0, ``non_negative`` ones >= 0. As tensors, a compiled period reads
+        them as inputs, so one graph serves every value."""
+        for table, valid, expected in ((positive or {}, lambda g: g > 0, "a positive finite number"),
+                                       (non_negative or {}, lambda g: g >= 0, "a finite number >= 0")):
+            for key, v in table.items():
+                self.register_buffer(key, _checks.batch_parameter(f"approximator.{key}", v, self.batch_size,
+                                                                  self.dtype, self.device, valid, expected))
 
     # --- the contract -----------------------------------------------------------------------------
     def forward(self, X: Tensor) -> Tensor:  # pragma: no cover - abstract
@@ -91,26 +99,30 @@ class Approximator(nn.Module):
         return 0
 
     # --- helpers for subclasses -------------------------------------------------------------------
-    def _gains(self) -> dict[str, float]:
-        """Adapted buffer name -> its adaptation gain."""
+    def _gains(self) -> dict[str, Tensor]:
+        """Adapted buffer name -> its adaptation gain [B]."""
         return {}
 
     def _deviation(self, name: str) -> Tensor:
         return getattr(self, name)
 
-    def _leak(self, z: Tensor, sigma: float) -> Tensor:
-        """Leakage factor [B, 1, 1] of the modification: sigma, sigma |z| or 0."""
+    def _leak(self, z: Tensor, sigma: Tensor) -> Tensor:
+        """Leakage factor [B, 1, 1] of the modification for the leakage ``sigma`` [B]: sigma, sigma |z| or 0."""
         if self.modification == "sigma":
-            return torch.full((z.shape[0], 1, 1), sigma, dtype=z.dtype, device=z.device)
+            return sigma.view(-1, 1, 1)
         if self.modification == "e":
-            return sigma * z.norm(dim=-1).view(-1, 1, 1)
+            return (sigma * z.norm(dim=-1)).view(-1, 1, 1)
         return torch.zeros((z.shape[0], 1, 1), dtype=z.dtype, device=z.device)
 
-    def _rate_scale(self, s: Tensor, dt: float, gain: float, active: Tensor | None) -> Tensor:
-        """gain * dt per environment [B, 1, 1], normalised by 1 + |s|^2 and zeroed where not ``active``."""
-        k = torch.full((s.shape[0], 1, 1), gain * dt, dtype=s.dtype, device=s.device)
+    def _rate_scale(self, s: Tensor, dt: float, gain: Tensor, active: Tensor | None) -> Tensor:
+        """gain [B] * dt per environment [B, 1, 1], normalised by 1 + |s|^2 and zeroed where not ``active``."""
+        k = (gain * dt).view(-1, 1, 1)
         if self.normalize:
             k = k / (1.0 + small_sum(s.flatten(1).pow(2), 1)).view(-1, 1, 1)
         if active is not None:
             k = k * active.to(s.dtype).view(-1, 1, 1)
         return k
+
+    def _robust_gain(self) -> Tensor:
+        """c0 / eta [B, 1]: the robust term of the approximators whose v = z c0 / eta."""
+        return (self.c0 / self.eta).unsqueeze(-1)

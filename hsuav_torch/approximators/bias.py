@@ -28,7 +28,7 @@ class AdaptiveBias(Approximator):
     def state_elements(cls, n_in: int, n_out: int, **hyper: object) -> int:
         return n_out  # W
 
-    def _gains(self) -> dict[str, float]:
+    def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w}
 
     def forward(self, X: Tensor) -> Tensor:
@@ -43,4 +43,4 @@ class AdaptiveBias(Approximator):
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        return z * (self.c0 / self.eta)
+        return z * self._robust_gain()

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from .. import _checks
+from .._checks import Parameter
 from ..errors import ConfigError
 from ..fast_path import add_all, batch_last, compiling_columns, small_sum
 from .base import Approximator
@@ -28,28 +29,26 @@ class MLP(Approximator):
     ----------
     hidden : int, hidden units n_h.
     activation : ``"sigmoid"`` (S = 1/(1 + e^-x), S' = S (1 - S)) or ``"tanh"``.
-    gamma_v, sigma_v : gain and leakage of V.
+    gamma_v, sigma_v : gain and leakage of V (float or Tensor [B]).
     init_scale : float, V starts uniform in [-init_scale, init_scale] (drawn from ``seed``, the same
         for every environment); W starts at zero, so N = 0 at t = 0.
     seed : int.  Others as :class:`Approximator`.
     """
 
     def __init__(self, n_in: int, n_out: int, batch_size: int, hidden: int = 8, activation: str = "sigmoid",
-                 gamma_v: float = 1.0, sigma_v: float = 0.01, init_scale: float = 0.5, seed: int = 0,
+                 gamma_v: Parameter = 1.0, sigma_v: Parameter = 0.01, init_scale: float = 0.5, seed: int = 0,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
         if activation not in ACTIVATIONS:
             raise ConfigError("approximator.activation", activation, f"one of {list(ACTIVATIONS)}")
         if not _checks.is_integer(hidden, 1):
             raise ConfigError("approximator.hidden", hidden, "an integer >= 1")
-        if not _checks.is_real(gamma_v, lambda g: g > 0):
-            raise ConfigError("approximator.gamma_v", gamma_v, "a positive finite number")
-        for key, v in (("sigma_v", sigma_v), ("init_scale", init_scale)):
-            if not _checks.is_real(v, lambda g: g >= 0):
-                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
+        if not _checks.is_real(init_scale, lambda g: g >= 0):
+            raise ConfigError("approximator.init_scale", init_scale, "a finite number >= 0")
         if not _checks.is_integer(seed, 0, 2**64):
             raise ConfigError("approximator.seed", seed, "an integer in [0, 2**64)")
-        self.activation, self.gamma_v, self.sigma_v = activation, float(gamma_v), float(sigma_v)
+        self.activation = activation
+        self._parameters_as_buffers(positive={"gamma_v": gamma_v}, non_negative={"sigma_v": sigma_v})
         g = torch.Generator().manual_seed(int(seed))
         v0 = (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
         self.register_buffer("V_init", v0.to(device=device, dtype=dtype))
@@ -62,7 +61,7 @@ class MLP(Approximator):
     def state_elements(cls, n_in: int, n_out: int, hidden: int = 8, **hyper: object) -> int:
         return (n_in + 1) * hidden + hidden * n_out  # V, W
 
-    def _gains(self) -> dict[str, float]:
+    def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w, "V": self.gamma_v}
 
     def _deviation(self, name: str) -> Tensor:

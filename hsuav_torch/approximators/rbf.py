@@ -49,7 +49,7 @@ class RBF(Approximator):
     def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
         return centres_per_dim**n_in * n_out  # W
 
-    def _gains(self) -> dict[str, float]:
+    def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w}
 
     def basis(self, X: Tensor) -> Tensor:
@@ -69,4 +69,4 @@ class RBF(Approximator):
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        return z * (self.c0 / self.eta)
+        return z * self._robust_gain()

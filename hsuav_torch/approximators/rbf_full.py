@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from .. import _checks
+from .._checks import Parameter
 from ..errors import ConfigError
 from .base import Approximator
 from .rbf import grid_centres
@@ -30,23 +31,22 @@ class FullyTunedRBF(Approximator):
 
     Parameters
     ----------
-    gamma_c, sigma_c : gain and leakage of the centres.  gamma_s, sigma_s : of the widths.
+    gamma_c, sigma_c : gain and leakage of the centres.  gamma_s, sigma_s : of the widths (floats or Tensors [B]).
     min_width : float, lower bound of the widths (projection).
     Others as :class:`~hsuav_torch.approximators.rbf.RBF`.
     """
 
     def __init__(self, n_in: int, n_out: int, batch_size: int, centres_per_dim: int = 3, width: float = 1.0,
-                 gamma_c: float = 0.5, sigma_c: float = 0.01, gamma_s: float = 0.1, sigma_s: float = 0.01,
+                 gamma_c: Parameter = 0.5, sigma_c: Parameter = 0.01, gamma_s: Parameter = 0.1,
+                 sigma_s: Parameter = 0.01,
                  min_width: float = 0.2, dtype: torch.dtype = torch.float64,
                  device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
-        for key, v in (("width", width), ("gamma_c", gamma_c), ("gamma_s", gamma_s), ("min_width", min_width)):
+        for key, v in (("width", width), ("min_width", min_width)):
             if not _checks.is_real(v, lambda g: g > 0):
                 raise ConfigError(f"approximator.{key}", v, "a positive finite number")
-        for key, v in (("sigma_c", sigma_c), ("sigma_s", sigma_s)):
-            if not _checks.is_real(v, lambda g: g >= 0):
-                raise ConfigError(f"approximator.{key}", v, "a finite number >= 0")
-        self.gamma_c, self.sigma_c, self.gamma_s, self.sigma_s = float(gamma_c), float(sigma_c), float(gamma_s), float(sigma_s)
+        self._parameters_as_buffers(positive={"gamma_c": gamma_c, "gamma_s": gamma_s},
+                                    non_negative={"sigma_c": sigma_c, "sigma_s": sigma_s})
         self.min_width = float(min_width)
         c = grid_centres(n_in, centres_per_dim).to(device=device, dtype=dtype)
         n_c = c.shape[0]
@@ -60,7 +60,7 @@ class FullyTunedRBF(Approximator):
     def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
         return centres_per_dim**n_in * (n_out + n_in + 1)  # W, C, Wd
 
-    def _gains(self) -> dict[str, float]:
+    def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w, "C": self.gamma_c, "Wd": self.gamma_s}
 
     def _deviation(self, name: str) -> Tensor:

@@ -42,6 +42,8 @@ hydra:
         hsuav-run                                            the default scenario (manoeuvre, MLP, B = 1)
         hsuav-run approximator=rbf uncertainty=moderate sim.batch_size=64
         hsuav-run -m hydra/launcher=local_parallel approximator=none,rbf,rbf_full,mlp seed=0,1 logger=none
+        hsuav-run +grid.controller.k2=[8,11,14] +grid.approximator.loop3.gamma_w=[3,10] sim.batch_size=32
+                                                             a gain grid in one batched run (6 points x 32)
         hsuav-compare runs/multirun/<date>/<time>            compare a sweep
         hsuav-plot runs/<date>/<time> --format pdf           redraw a run's figures
       'hsuav-run --cfg job' prints the whole resolved config; the README, docs/ and the docstrings of

@@ -17,20 +17,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import torch
 from torch import Tensor, nn
 
+from .. import _checks
+from .._checks import describe
 from ..approximators import Approximator, get_approximator
 from ..config import ControllerConfig, LoopApproximatorConfig
+from ..errors import ConfigError
 from ..fast_path import add_all, columns, rows, stack_rows
 from ..vehicle.dynamics import WingedCone
 from ..vehicle.actuators import surfaces_beyond
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "FEATURES", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
+__all__ = ["DynamicSurfaceController", "FEATURES", "CONTROLLER_PARAMETERS", "APPROXIMATOR_PARAMETERS", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
            "matvec", "transpose", "solve3", "solve3_columns", "throttle_for_thrust_coefficient"]
 
 Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
@@ -121,6 +124,14 @@ FEATURES: dict[str, Callable[[dict], Tensor]] = {
 }
 
 
+# The numbers of the controller and of each loop's approximator that a run may vary per environment (tensors [B]:
+# one compiled graph serves every value; a parameter grid sets them): name -> whether 0 is allowed (else > 0).
+CONTROLLER_PARAMETERS = {"k1": False, "k2": False, "k3": False, "tau2": False, "tau3": False, "tau_delta": False,
+                         "k_v": False, "k_vi": True, "prefilter_omega": False, "prefilter_zeta": False}
+APPROXIMATOR_PARAMETERS = {"gamma_w": False, "gamma_v": False, "gamma_c": False, "gamma_s": False, "eta": False,
+                           "sigma_w": True, "sigma_v": True, "sigma_c": True, "sigma_s": True, "c0": True}
+
+
 def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type[Approximator], dict[str, Any]]:
     """(class, constructor keyword arguments) of one loop's approximator: the config keys its kind takes."""
     cls = get_approximator(cfg.kind)
@@ -136,9 +147,17 @@ def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type
     return cls, kw
 
 
-def _build(cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
-           device: torch.device) -> Approximator:
+def _build(loop: str, cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
+           device: torch.device, parameters: Mapping[str, Tensor]) -> Approximator:
     cls, kw = approximator_arguments(cfg, seed)
+    prefix = f"approximator.{loop}."
+    for key, value in parameters.items():
+        if key.startswith(prefix):
+            name = key[len(prefix):]
+            if name not in kw or name not in APPROXIMATOR_PARAMETERS:
+                raise ConfigError(key, describe(value), f"a parameter of approximator kind {cfg.kind!r} (one of "
+                                  f"{sorted(set(kw) & set(APPROXIMATOR_PARAMETERS))})")
+            kw[name] = value
     return cls(len(cfg.inputs), n_out, batch, dtype=dtype, device=device, **kw)
 
 
@@ -157,18 +176,37 @@ class DynamicSurfaceController(nn.Module):
     trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
     max_deflection : rad, actuator position limit (for the saturation mask).
     seed : int, seeds the MLP initial hidden weights.
+    parameters : optional per-environment values [B] (or [] tensors) that replace the config's numbers, keyed
+        ``controller.<name>`` (a key of :data:`CONTROLLER_PARAMETERS`) or ``approximator.<loop>.<name>`` (of
+        :data:`APPROXIMATOR_PARAMETERS`, for a kind that has it), e.g. the points of a parameter grid. Every one of
+        these numbers is a tensor [B] either way (buffers of the controller and of its approximators), so a
+        compiled period reads them as inputs and serves every value with one graph.
 
     Call :meth:`reset` with the initial measurement, then :meth:`step` once per controller period.
     """
 
     def __init__(self, model: WingedCone, cfg: ControllerConfig, approximators: dict[str, LoopApproximatorConfig],
-                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0) -> None:
+                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0,
+                 parameters: Mapping[str, Tensor] | None = None) -> None:
         super().__init__()
         self.model, self.cfg = model, cfg
         B, dt, dev = model.batch_size, model.dtype, model.device
+        parameters = dict(parameters or {})
+        for key in parameters:
+            section, _, name = key.partition(".")
+            loop = name.partition(".")[0]
+            if not (section == "controller" and name in CONTROLLER_PARAMETERS
+                    or section == "approximator" and loop in LOOP_OUTPUTS):
+                raise ConfigError(key, describe(parameters[key]), f"controller.<one of {sorted(CONTROLLER_PARAMETERS)}> "
+                                  f"or approximator.<loop1|loop2|loop3>.<one of {sorted(APPROXIMATOR_PARAMETERS)}>")
+        for name, zero_ok in CONTROLLER_PARAMETERS.items():
+            value = parameters.get(f"controller.{name}", getattr(cfg, name))
+            self.register_buffer(name, _checks.batch_parameter(
+                f"controller.{name}", value, B, dt, dev, (lambda g: g >= 0) if zero_ok else (lambda g: g > 0),
+                "a finite number >= 0" if zero_ok else "a positive finite number"))
         self.loop_cfg = approximators
         self.approx = nn.ModuleDict({
-            loop: _build(approximators[loop], n_out, B, seed + i, dt, dev)
+            loop: _build(loop, approximators[loop], n_out, B, seed + i, dt, dev, parameters)
             for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items())
         })
         self._scales = {k: torch.tensor(list(c.scales), dtype=dt, device=dev) for k, c in approximators.items()}
@@ -178,10 +216,10 @@ class DynamicSurfaceController(nn.Module):
         if mode not in ("attitude", "flight_path"):
             raise ValueError(f"controller mode {mode!r}: expected 'attitude' or 'flight_path'")
         self.flight_path = mode == "flight_path"
-        self.prefilter = SecondOrderPrefilter(cfg.prefilter_omega, cfg.prefilter_zeta)
-        self.filter2 = FirstOrderFilter(cfg.tau2)
-        self.filter3 = FirstOrderFilter(cfg.tau3)
-        self.delta_bar = FirstOrderFilter(cfg.tau_delta)
+        self.prefilter = SecondOrderPrefilter(self.prefilter_omega, self.prefilter_zeta)
+        self.filter2 = FirstOrderFilter(self.tau2)
+        self.filter3 = FirstOrderFilter(self.tau3)
+        self.delta_bar = FirstOrderFilter(self.tau_delta)
 
     def model_terms(self, x: Tensor | Sequence[Tensor], u0: Tensor | Sequence[Tensor]
                     ) -> tuple[dict[str, Tensor], Columns, Rows]:
@@ -247,7 +285,7 @@ class DynamicSurfaceController(nn.Module):
         telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3 [B, n], approximator outputs, b2
             [B, 3, 3], ...).
         """
-        c, model = self.cfg, self.model
+        model = self.model
         xc, uc = columns(x), columns(u0)
         x2, x3 = xc[6:9], xc[9:12]
         fm, dx, b2 = self.model_terms(xc, uc)
@@ -259,7 +297,7 @@ class DynamicSurfaceController(nn.Module):
             ref1, ref1_dot = self.prefilter.x, self.prefilter.v
             z1 = (xc[4] - ref1[0], torch.remainder(xc[5] - ref1[1] + math.pi, 2 * math.pi) - math.pi)
             ctx["z1"] = z1
-            a = tuple(rd - c.k1 * z for rd, z in zip(ref1_dot, z1))
+            a = tuple(rd - self.k1 * z for rd, z in zip(ref1_dot, z1))
             alpha_d, mu_d = self._inversion(xc, a, fm, u_bar)
             self.alpha_d, self.mu_d = alpha_d, mu_d
             X1, z1_t = self.features("loop1", ctx), torch.stack(z1, -1)
@@ -280,17 +318,17 @@ class DynamicSurfaceController(nn.Module):
         X2, z2_t = self.features("loop2", ctx), torch.stack(z2, -1)
         n2, r2 = self.approx["loop2"](X2), self.approx["loop2"].robust(X2, z2_t)
         x3_bar = matvec(b1_inverse_rows(xc[6], xc[7]), tuple(
-            -c.k2 * z - f + xd - n - r for z, f, xd, n, r in zip(z2, f2, x2d_dot, n2.unbind(-1), r2.unbind(-1))))
+            -self.k2 * z - f + xd - n - r for z, f, xd, n, r in zip(z2, f2, x2d_dot, n2.unbind(-1), r2.unbind(-1))))
         x3d, x3d_dot = self.filter3.output(x3_bar)
         z3 = tuple(a - b for a, b in zip(x3, x3d))
         X3, z3_t = self.features("loop3", ctx), torch.stack(z3, -1)
         n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3_t)
-        rhs = tuple(-c.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
+        rhs = tuple(-self.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
             z3, dx[9:12], x3d_dot, matvec(transpose(b1), z2), n3.unbind(-1), v3.unbind(-1)))
         surfaces = tuple(u + du for u, du in zip(uc[:3], solve3_columns(b2, rhs)))
         # Speed: PI through the nominal thrust and drag, V_dot = (T cos a cos b - D)/m - g sin gamma.
         zv = xc[3] - cmd["V_c"]
-        v_dot_d = -c.k_v * zv - c.k_vi * self.v_int
+        v_dot_d = -self.k_v * zv - self.k_vi * self.v_int
         thrust_d = (fm["D"] + model.mass * (v_dot_d + model.gravity * torch.sin(xc[4]))) / (
             torch.cos(xc[6]) * torch.cos(xc[7]))
         phi_c = throttle_for_thrust_coefficient(thrust_d / (fm["qbar"] * model.s_ref))

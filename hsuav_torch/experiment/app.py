@@ -26,9 +26,10 @@ from hydra.errors import CompactHydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from ..config import ExperimentConfig
+from ..config import ExperimentConfig, batch_size
 from ..errors import HsuavError
 from ..sim.closed_loop import as_experiment_config, simulate
+from ..sim.grid import ParameterGrid, parameter_grid, point_config, point_result, point_signals
 from ..sim.result import SimResult
 from .callbacks import stop_marker
 from .figures import paper_figures
@@ -90,22 +91,31 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
             bar.n = round(frac * duration, 3)
             bar.refresh()
 
-    # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end.
-    tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s, cfg.logger.weight_elements) \
-        if cfg.logger.tensorboard else None
+    # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end: one
+    # TensorBoard run per grid point (tensorboard/<point label>), or tensorboard/ itself without a grid.
+    grid = parameter_grid(cfg)
+    loggers = _tensorboard_loggers(cfg, out_dir, grid) if cfg.logger.tensorboard else {}
+
+    def on_sample(t: float, signals: dict) -> None:
+        for g, tb in loggers.items():
+            tb.log_sample(t, signals if g is None else point_signals(signals, grid, g))
+
     try:
-        result = simulate(cfg, progress=progress, stop=stop, on_sample=tb.log_sample if tb is not None else None)
+        result = simulate(cfg, progress=progress, stop=stop, on_sample=on_sample if loggers else None)
     except BaseException:
-        if tb is not None:
+        for tb in loggers.values():
             tb.close()
         raise
     if bar is not None:
         progress(result.info["t_end_s"] / duration)
         bar.close()
-    summary = write_outputs(cfg, result, resolved, out_dir, tb)
+    summary = write_outputs(cfg, result, resolved, out_dir, loggers)
     alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
     log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
              summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
+    for point in summary.get("grid", {}).get("points", ()):
+        log.info("  grid point %s: %d/%d diverged, mean alpha RMS %.4g deg", point["label"], point["n_diverged"],
+                 point["n_envs"], point["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan))
     return summary
 
 
@@ -121,37 +131,82 @@ def _progress_bar(duration: float):
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
 
 
+def _tensorboard_loggers(cfg: ExperimentConfig, out_dir: Path, grid: ParameterGrid | None
+                         ) -> dict[int | None, TensorBoardLogger]:
+    """The run's TensorBoard loggers: {None: tensorboard/} without a grid, {g: tensorboard/<label of point g>} with
+    one, so that TensorBoard lists every grid point as a run of its own (HParams included)."""
+    return {g: _tensorboard_logger(cfg, out_dir, grid, g) for g in ([None] if grid is None else range(grid.size))}
+
+
+def _tensorboard_logger(cfg: ExperimentConfig, out_dir: Path, grid: ParameterGrid | None, g: int | None
+                        ) -> TensorBoardLogger:
+    """The logger of the run (``g`` None) or of its grid point ``g``."""
+    path = out_dir / "tensorboard" if g is None else out_dir / "tensorboard" / grid.label(g)
+    return TensorBoardLogger(path, cfg.logger.flush_s, cfg.logger.weight_elements)
+
+
 def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path,
-                  tb: TensorBoardLogger | None = None) -> dict:
+                  loggers: dict[int | None, TensorBoardLogger] | None = None) -> dict:
     """metrics.json (first), trajectory.npz, the figures, then the TensorBoard events of a finished or stopped run;
-    returns the metrics.json content. ``resolved`` is the resolved config as a plain dict; ``tb`` the logger that
-    streamed the run's samples (None: the samples are written from ``result`` now)."""
-    summary = summarize(result, cfg.sim.batch_size)
+    returns the metrics.json content. ``resolved`` is the resolved config as a plain dict; ``loggers`` the loggers
+    that streamed the run's samples (:func:`_tensorboard_loggers`; None: the samples are written from ``result``
+    now).
+
+    A grid run's metrics.json holds the whole batch's summary and, under ``grid.points``, one summary per point
+    (its values, label and the overrides that fly it alone, then the keys of a run's metrics.json); its figures and
+    TensorBoard events are written per point, in ``figures/<label>/`` and ``tensorboard/<label>/``."""
+    grid: ParameterGrid | None = result.info.get("grid")
+    summary = summarize(result, batch_size(cfg))
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
                    overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
+    if grid is None:
+        parts = [(None, cfg, result, summary, out_dir / "figures")]
+    else:
+        parts = [(g, point_config(cfg, grid.points[g]), point_result(result, grid, g), None,
+                  out_dir / "figures" / grid.label(g)) for g in range(grid.size)]
+        points = []
+        for i, (g, _, res, _, _) in enumerate(parts):
+            points.append({"index": g, "label": grid.label(g), "values": grid.points[g],
+                           "overrides": grid.overrides(g), **summarize(res, grid.batch_size)})
+            parts[i] = (*parts[i][:3], points[-1], parts[i][4])
+        summary["grid"] = {"keys": list(grid.keys), "batch_size": grid.batch_size, "points": points}
     write_json(out_dir / "metrics.json", summary)
-    title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
-             f"seed={cfg.seed}, env 0")
     if cfg.logger.trajectory and result.time.numel():
+        title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={batch_size(cfg)}, "
+                 f"seed={cfg.seed}, env 0")
         save_trajectory(result, out_dir / "trajectory.npz", title)
-    figs = {}
-    if cfg.logger.figures and result.time.numel():
-        figs = paper_figures(result, out_dir / "figures", title=title)
-    if cfg.logger.tensorboard:
-        if tb is None:
-            tb = TensorBoardLogger(out_dir / "tensorboard", cfg.logger.flush_s, cfg.logger.weight_elements)
-            tb.log_signals(result)
-        try:
-            if result.time.numel():
-                tb.log_histograms(result, cfg.logger.histograms)
-            tb.log_summary(summary)
-            tb.log_hparams(_hparams(cfg), summary)
-            for tag, path in figs.items():
-                tb.log_figure_png(tag, path)
-        finally:
-            tb.close()
+    loggers = dict(loggers or {})
+    for g, point_cfg, res, point_summary, fig_dir in parts:
+        figs = {}
+        if cfg.logger.figures and res.time.numel():
+            title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={cfg.sim.batch_size}, "
+                     f"seed={cfg.seed}, env 0" + ("" if g is None else f", {grid.label(g)}"))
+            figs = paper_figures(res, fig_dir, title=title)
+        if cfg.logger.tensorboard:
+            _write_tensorboard(point_cfg, res, point_summary, figs, loggers.get(g), out_dir, grid, g)
     return summary
+
+
+def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, figs: dict, tb: TensorBoardLogger | None,
+                       out_dir: Path, grid: ParameterGrid | None, g: int | None) -> None:
+    """The end-of-run TensorBoard events of a run (or of grid point ``g``, with ``cfg`` its point's config): the
+    samples if they were not streamed (``tb`` None), W histograms, the summary text, HParams and the figures."""
+    if tb is None:
+        tb = _tensorboard_logger(cfg, out_dir, grid, g)
+        tb.log_signals(result)
+    try:
+        if result.time.numel():
+            tb.log_histograms(result, cfg.logger.histograms)
+        tb.log_summary(summary)
+        hp = _hparams(cfg)
+        if grid is not None:
+            hp.update({k: grid.points[g][k] for k in grid.keys}, grid_point=grid.label(g))
+        tb.log_hparams(hp, summary)
+        for tag, path in figs.items():
+            tb.log_figure_png(tag, path)
+    finally:
+        tb.close()
 
 
 class JobError(CompactHydraException):

@@ -11,7 +11,7 @@ import os
 
 import torch
 
-from ..config import ExperimentConfig
+from ..config import ExperimentConfig, batch_size
 from ..control.dsc import LOOP_OUTPUTS, approximator_arguments
 from ..errors import ConfigError
 
@@ -32,11 +32,11 @@ _SIZE_KEYS = {"rbf": "centres_per_dim", "rbf_full": "centres_per_dim", "mlp": "h
 def memory_estimate(cfg: ExperimentConfig) -> dict[str, tuple[str, int]]:
     """Bytes a validated run will hold at its peak, per part: {part: (config key that scales it, bytes)}.
 
-    Parts: ``state`` (per-environment plant and controller state, ``sim.batch_size``), one entry per loop's
+    Parts: ``state`` (per-environment plant and controller state, ``sim.batch_size`` times the grid's points), one entry per loop's
     approximator (its adapted state and temporaries, ``approximator.<loop>.<size key>``) and ``trajectory``
     (the logged signals, ``sim.log_dt``; none when it is 0)."""
     item = torch.finfo(getattr(torch, cfg.sim.dtype)).bits // 8
-    B = cfg.sim.batch_size
+    B = batch_size(cfg)  # every grid point's environments
     parts = {"state": ("sim.batch_size", B * _STATE_NUMBERS_PER_ENV * item)}
     approx_env0 = 0
     for loop, n_out in LOOP_OUTPUTS.items():
@@ -98,7 +98,7 @@ def check_memory(cfg: ExperimentConfig, available: dict[str, int | None] | None 
             value = node
         hint = {"sim.log_dt": "a larger sim.log_dt, sim.log_dt=0 (metrics only), a shorter sim.duration or a smaller "
                               "sim.batch_size",
-                "sim.batch_size": "a smaller sim.batch_size (or several runs with other seeds)"}.get(
+                "sim.batch_size": "a smaller sim.batch_size or fewer grid points (or several runs with other seeds)"}.get(
             key, "a smaller approximator")
         raise ConfigError(key, value, f"a run that fits the {pool} memory: it needs ~{_gib(need)} ({detail}), "
                                       f"{_gib(free)} are available; the largest part is {part}: use {hint}")

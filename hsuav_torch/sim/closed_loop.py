@@ -17,13 +17,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
-from ..config import EnvelopeConfig, ExperimentConfig, env_ids, validate
+from ..config import EnvelopeConfig, ExperimentConfig, batch_size, env_ids, validate
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..fast_path import compile_step, steady_loop
 from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 from .faults import Faults
+from .grid import ParameterGrid, parameter_grid
 from .metrics import DIVERGENCE_REASONS, StreamingMetrics
 from .plant import ActuatedPlant
 from .budget import check_memory
@@ -72,21 +73,28 @@ def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> Experimen
 
 
 def build(cfg: ExperimentConfig):
-    """Plant, actuated plant, controller, scenario and nominal trim of a validated config."""
+    """Plant, actuated plant, controller, scenario and nominal trim of a validated config.
+
+    With a grid (:mod:`~hsuav_torch.sim.grid`) the batch holds every point's ``sim.batch_size`` environments, point
+    after point, the same environments (uncertainty draws, faults, sensor noise) in each, and the controller gets
+    the points' values as per-environment parameters."""
     dtype = DTYPES[cfg.sim.dtype]
-    ids = list(cfg.sim.env_ids) or None  # None: 0 .. B - 1
-    vehicle = WingedCone(cfg.vehicle.preset, cfg.sim.batch_size,
+    grid = parameter_grid(cfg)
+    B = batch_size(cfg)
+    ids = list(env_ids(cfg)) if cfg.sim.env_ids or grid is not None else None  # None: 0 .. B - 1
+    vehicle = WingedCone(cfg.vehicle.preset, B,
                          UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution,
                                          {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), cfg.seed,
                          cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
     act = ActuatorParams(**vars(cfg.actuator))
-    faults = Faults(cfg.faults, cfg.sim.batch_size, dtype, vehicle.device, cfg.seed, ids)
+    faults = Faults(cfg.faults, B, dtype, vehicle.device, cfg.seed, ids)
     plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
+    parameters = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys}
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed)
+                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed, parameters)
     return vehicle, plant, controller, scenario, tr
 
 
@@ -209,7 +217,7 @@ class ControllerPeriod:
                 n_periods: int, telemetry: bool = True) -> tuple["ControllerPeriod", Tensor, CommandStream]:
         """(period, initial joint state [B, 17], the commands of periods 0 .. n_periods - 1) for a run of ``scenario``
         that starts with every environment at the nominal trim ``tr``; resets the controller there."""
-        B, dev, dtype = cfg.sim.batch_size, plant.vehicle.device, plant.vehicle.dtype
+        B, dev, dtype = plant.vehicle.batch_size, plant.vehicle.device, plant.vehicle.dtype
         x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
         u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
         ctrl.reset(x0, u_trim)
@@ -283,8 +291,9 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     check_memory(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     ids = env_ids(cfg)
+    grid = parameter_grid(cfg)
     faults = plant.faults
-    B, dtc = cfg.sim.batch_size, cfg.controller.dt
+    B, dtc = vehicle.batch_size, cfg.controller.dt
     duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
@@ -315,7 +324,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k == 1 and cfg.sim.compile:  # compiled and checked with the full guards: skip them from now on
                     stance.enter_context(steady_loop())
                 if rec is not None and k % every == 0:
-                    sample = _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl)
+                    sample = _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl,
+                                     cfg.sim.batch_size)
                     if on_sample is not None:
                         on_sample(t, sample)
                 if last:
@@ -323,7 +333,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 vehicle.count_exits(out["exits"])
                 new = out["new"]
                 if bool(new.any()):
-                    records += [_divergence_record(vehicle, ids, i, t + dtc, int(out["reason"][i]), s[i, :12])
+                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), s[i, :12])
                                 for i in torch.nonzero(new).flatten().tolist()]
                     metrics.mark_diverged(new, t + dtc, out["reason"])
                 s, u_prev = out["s"], out["u_meas"]
@@ -342,6 +352,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records,
             "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": metrics.channels}
+    if grid is not None:
+        info["grid"] = grid
     base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
     base.metrics = metrics.per_env()
     base.partial = interrupted is not None or k < n_ctrl
@@ -351,19 +363,30 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     return base
 
 
-def _divergence_record(vehicle: WingedCone, ids: Sequence[int], i: int, t: float, reason: int, x: Tensor) -> dict:
+def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterGrid | None, i: int, t: float,
+                       reason: int, x: Tensor) -> dict:
     """What metrics.json keeps of environment ``i`` (batch position) diverging at ``t`` (s) in state ``x`` [12]: its
-    index, time, reason, state, uncertainty multipliers and the overrides that rerun it alone."""
+    index, time, reason, state, uncertainty multipliers and the overrides that rerun it alone (with a grid: its
+    point, whose values the overrides set)."""
     env = ids[i]
-    return {"env": env, "time_s": t, "reason": DIVERGENCE_REASONS[reason],
-            "state": dict(zip(STATE_NAMES, x.double().tolist())),
-            "multipliers": {n: float(m[i]) for n, m in vehicle.multipliers.items()},
-            "rerun": f"sim.env_ids=[{env}] sim.batch_size=1"}
+    rerun = [f"sim.env_ids=[{env}]", "sim.batch_size=1"]
+    record = {"env": env, "time_s": t, "reason": DIVERGENCE_REASONS[reason],
+              "state": dict(zip(STATE_NAMES, x.double().tolist())),
+              "multipliers": {n: float(m[i]) for n, m in vehicle.multipliers.items()}}
+    if grid is not None:
+        g = grid.point(i)
+        record["grid_point"] = g
+        rerun += grid.overrides(g)
+    record["rerun"] = " ".join(rerun)
+    return record
 
 
 def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],
-            tel: dict[str, Tensor], ctrl: DynamicSurfaceController) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
-    """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names))."""
+            tel: dict[str, Tensor], ctrl: DynamicSurfaceController, point_size: int
+            ) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
+    """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names)). The adapted
+    tensors are those of the first environment of each block of ``point_size`` (each grid point's environment 0):
+    [G, n]."""
     x2 = ("alpha", "beta", "mu")
     sig = {"x": (x, STATE_NAMES), "u": (u, INPUT_NAMES), "u_cmd": (u_cmd, INPUT_NAMES),
            "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),
@@ -381,13 +404,13 @@ def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, 
         norms = a.weight_norms()
         if norms:
             sig[f"weight_norm_{loop}"] = (torch.stack(list(norms.values()), -1), tuple(norms))
-    # Every adapted tensor of environment 0, per loop: W3_env0 is the paper's Fig. 7.
+    # Every adapted tensor of environment 0 (of each grid point), per loop: W3_env0 is the paper's Fig. 7.
     for i, (loop, a) in enumerate(ctrl.approx.items(), start=1):
         if loop == "loop1" and "z1" not in tel:
             continue  # step 1 exists in flight-path mode only
         for name in a._gains():
             w = a._deviation(name) if name in ("C", "Wd") else getattr(a, name)
-            w0 = w[:1].reshape(1, w.shape[1], -1)
+            w0 = w[::point_size].reshape(-1, w.shape[1], w[0].numel() // w.shape[1])
             comps = tuple(f"{name.lower()}{r}_{c}" for r in range(w0.shape[1]) for c in range(w0.shape[2]))
             sig[f"{name}{i}_env0"] = (w0.flatten(1), comps)
     rec.record(t, **sig)
