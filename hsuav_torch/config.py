@@ -29,6 +29,10 @@ class LoopApproximatorConfig:
     """
 
     kind: str = "mlp"
+    # Any Approximator subclass by its dotted path (e.g. my_module.MyApprox), instead of a registered kind; it gets the
+    # keys below that its constructor names, and those of params (hsuav_torch.sim.instantiate).
+    _target_: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
     inputs: list[str] = field(default_factory=lambda: ["alpha", "beta", "mu"])
     scales: list[float] = field(default_factory=lambda: [0.035, 0.0175, 0.35])
     hidden: int = 8
@@ -235,6 +239,7 @@ def validate(cfg: ExperimentConfig) -> None:
     from .approximators.base import MODIFICATIONS
     from .approximators.mlp import ACTIVATIONS
     from .control.dsc import FEATURES
+    from .sim.instantiate import approximator_arguments
     from .sim.integrators import INTEGRATORS
     from .sim.scenarios import SCENARIOS, validate_params
 
@@ -323,8 +328,9 @@ def validate(cfg: ExperimentConfig) -> None:
     for loop in ("loop1", "loop2", "loop3"):
         a: LoopApproximatorConfig = getattr(cfg.approximator, loop)
         p = f"approximator.{loop}"
-        if a.kind not in APPROXIMATORS:
-            raise ConfigError(f"{p}.kind", a.kind, f"one of {sorted(APPROXIMATORS)}")
+        if not a._target_ and a.kind not in APPROXIMATORS:
+            raise ConfigError(f"{p}.kind", a.kind, f"one of {sorted(APPROXIMATORS)} (or a class by {p}._target_)")
+        approximator_arguments(a, cfg.seed, p)  # the class imports, and params names its keywords
         if a.modification not in MODIFICATIONS:
             raise ConfigError(f"{p}.modification", a.modification, f"one of {list(MODIFICATIONS)}")
         if a.activation not in ACTIVATIONS:

@@ -52,7 +52,7 @@ def test_grid_points_equal_separate_runs_with_the_same_seed() -> None:
 @pytest.mark.parametrize("grid, key, expected", [
     ({"controller.k9": [1.0]}, "grid.controller.k9", "a per-environment parameter"),
     ({"controller.dt": [0.001]}, "grid.controller.dt", "a per-environment parameter"),
-    ({"approximator.loop3.gamma_v": [1.0, 2.0]}, "grid.approximator.loop3.gamma_v", "approximator kind 'rbf'"),
+    ({"approximator.loop3.gamma_v": [1.0, 2.0]}, "grid.approximator.loop3.gamma_v", "approximator RBF \\(kind 'rbf'"),
     ({"controller.k2": []}, "grid.controller.k2", "a non-empty list of numbers"),
     ({"controller.k2": 11}, "grid.controller.k2", "a list of numbers"),
     ({"controller.k2": ["a"]}, "grid.controller.k2", "a non-empty list of numbers"),

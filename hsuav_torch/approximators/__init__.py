@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from ..errors import ConfigError
-from .base import Approximator
+from .base import APPROXIMATOR_PARAMETERS, Approximator
 from .bias import AdaptiveBias
 from .mlp import MLP
 from .rbf import RBF
 from .rbf_full import FullyTunedRBF
 from .zero import Zero
 
-__all__ = ["Approximator", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero", "APPROXIMATORS", "get_approximator"]
+__all__ = ["Approximator", "APPROXIMATOR_PARAMETERS", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero", "APPROXIMATORS", "get_approximator"]
 
 APPROXIMATORS: dict[str, type[Approximator]] = {
     "rbf": RBF,

@@ -10,9 +10,13 @@ from .._checks import Parameter
 from ..errors import ConfigError
 from ..fast_path import small_sum
 
-__all__ = ["Approximator", "MODIFICATIONS"]
+__all__ = ["Approximator", "MODIFICATIONS", "APPROXIMATOR_PARAMETERS"]
 
 MODIFICATIONS = ("sigma", "e", "none")
+# The numbers of an approximator that a run may vary per environment (buffers [B]: one compiled graph serves every
+# value; a parameter grid sets them): name -> whether 0 is allowed (else > 0). Each class takes those it names.
+APPROXIMATOR_PARAMETERS = {"gamma_w": False, "gamma_v": False, "gamma_c": False, "gamma_s": False, "eta": False,
+                           "sigma_w": True, "sigma_v": True, "sigma_c": True, "sigma_s": True, "c0": True}
 
 
 class Approximator(nn.Module):

@@ -16,15 +16,14 @@ reads them and for the telemetry.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
-from typing import Any, Callable, Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from .. import _checks
 from .._checks import describe
-from ..approximators import Approximator, get_approximator
+from ..approximators import Approximator
 from ..config import ControllerConfig, LoopApproximatorConfig
 from ..errors import ConfigError
 from ..fast_path import add_all, columns, rows, stack_rows
@@ -33,7 +32,7 @@ from ..vehicle.actuators import surfaces_beyond
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "FEATURES", "CONTROLLER_PARAMETERS", "APPROXIMATOR_PARAMETERS", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
+__all__ = ["DynamicSurfaceController", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
            "matvec", "transpose", "solve3", "solve3_columns", "throttle_for_thrust_coefficient"]
 
 Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
@@ -124,43 +123,10 @@ FEATURES: dict[str, Callable[[dict], Tensor]] = {
 }
 
 
-# The numbers of the controller and of each loop's approximator that a run may vary per environment (tensors [B]:
-# one compiled graph serves every value; a parameter grid sets them): name -> whether 0 is allowed (else > 0).
+# The numbers of the controller that a run may vary per environment (tensors [B]: one compiled graph serves every
+# value; a parameter grid sets them): name -> whether 0 is allowed (else > 0).
 CONTROLLER_PARAMETERS = {"k1": False, "k2": False, "k3": False, "tau2": False, "tau3": False, "tau_delta": False,
                          "k_v": False, "k_vi": True, "prefilter_omega": False, "prefilter_zeta": False}
-APPROXIMATOR_PARAMETERS = {"gamma_w": False, "gamma_v": False, "gamma_c": False, "gamma_s": False, "eta": False,
-                           "sigma_w": True, "sigma_v": True, "sigma_c": True, "sigma_s": True, "c0": True}
-
-
-def approximator_arguments(cfg: LoopApproximatorConfig, seed: int) -> tuple[type[Approximator], dict[str, Any]]:
-    """(class, constructor keyword arguments) of one loop's approximator: the config keys its kind takes."""
-    cls = get_approximator(cfg.kind)
-    kw = {k: v for k, v in asdict(cfg).items() if k not in ("kind", "inputs", "scales", "freeze_on_saturation", "adapt")}
-    common = {"gamma_w", "sigma_w", "modification", "normalize", "eta", "c0", "robust"}
-    extra = {"mlp": {"hidden", "activation", "gamma_v", "sigma_v", "init_scale"},
-             "rbf": {"centres_per_dim", "width"},
-             "rbf_full": {"centres_per_dim", "width", "gamma_c", "sigma_c", "gamma_s", "sigma_s"},
-             "bias": set(), "none": set()}[cfg.kind]
-    kw = {k: v for k, v in kw.items() if k in common | extra}
-    if cfg.kind == "mlp":
-        kw["seed"] = seed
-    return cls, kw
-
-
-def _build(loop: str, cfg: LoopApproximatorConfig, n_out: int, batch: int, seed: int, dtype: torch.dtype,
-           device: torch.device, parameters: Mapping[str, Tensor]) -> Approximator:
-    cls, kw = approximator_arguments(cfg, seed)
-    prefix = f"approximator.{loop}."
-    for key, value in parameters.items():
-        if key.startswith(prefix):
-            name = key[len(prefix):]
-            if name not in kw or name not in APPROXIMATOR_PARAMETERS:
-                raise ConfigError(key, describe(value), f"a parameter of approximator kind {cfg.kind!r} (one of "
-                                  f"{sorted(set(kw) & set(APPROXIMATOR_PARAMETERS))})")
-            kw[name] = value
-    return cls(len(cfg.inputs), n_out, batch, dtype=dtype, device=device, **kw)
-
-
 # Outputs of each backstepping step's approximator: loop1 -> (alpha_d, mu_d), loop2 -> x2, loop3 -> x3.
 LOOP_OUTPUTS = {"loop1": 2, "loop2": 3, "loop3": 3}
 
@@ -171,45 +137,47 @@ class DynamicSurfaceController(nn.Module):
     Parameters
     ----------
     model : WingedCone with nominal parameters (multipliers 1) and batch B: what the controller knows.
-    cfg : ControllerConfig.  approximators : dict loop1/loop2/loop3 -> LoopApproximatorConfig.
-    mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
+    cfg : ControllerConfig.
+    loops : dict loop1/loop2/loop3 -> LoopApproximatorConfig: each loop's input features and scales, and whether
+        its approximator adapts (``adapt``, ``freeze_on_saturation``).
     trim : TrimResult of the nominal vehicle (B = 1) at the scenario's flight condition.
     max_deflection : rad, actuator position limit (for the saturation mask).
-    seed : int, seeds the MLP initial hidden weights.
-    parameters : optional per-environment values [B] (or [] tensors) that replace the config's numbers, keyed
-        ``controller.<name>`` (a key of :data:`CONTROLLER_PARAMETERS`) or ``approximator.<loop>.<name>`` (of
-        :data:`APPROXIMATOR_PARAMETERS`, for a kind that has it), e.g. the points of a parameter grid. Every one of
-        these numbers is a tensor [B] either way (buffers of the controller and of its approximators), so a
-        compiled period reads them as inputs and serves every value with one graph.
+    approximators : dict loop1/loop2/loop3 -> Approximator with batch B (n_in = the loop's inputs, n_out =
+        :data:`LOOP_OUTPUTS`), built by the caller (:func:`hsuav_torch.sim.instantiate.build_approximators`).
+    mode : ``"attitude"`` (commands [alpha, beta, mu]) or ``"flight_path"`` (commands [gamma, chi]).
+    parameters : optional per-environment values [B] (or [] tensors) that replace the config's numbers, keyed by
+        the names of :data:`CONTROLLER_PARAMETERS`, e.g. the points of a parameter grid. Every one of these numbers
+        is a tensor [B] either way (buffers), so a compiled period reads them as inputs and serves every value with
+        one graph.
 
     Call :meth:`reset` with the initial measurement, then :meth:`step` once per controller period.
     """
 
-    def __init__(self, model: WingedCone, cfg: ControllerConfig, approximators: dict[str, LoopApproximatorConfig],
-                 trim: TrimResult, max_deflection: float, mode: str = "attitude", seed: int = 0,
-                 parameters: Mapping[str, Tensor] | None = None) -> None:
+    def __init__(self, model: WingedCone, cfg: ControllerConfig, loops: Mapping[str, LoopApproximatorConfig],
+                 trim: TrimResult, max_deflection: float, approximators: Mapping[str, Approximator],
+                 mode: str = "attitude", parameters: Mapping[str, Tensor] | None = None) -> None:
         super().__init__()
         self.model, self.cfg = model, cfg
         B, dt, dev = model.batch_size, model.dtype, model.device
         parameters = dict(parameters or {})
         for key in parameters:
-            section, _, name = key.partition(".")
-            loop = name.partition(".")[0]
-            if not (section == "controller" and name in CONTROLLER_PARAMETERS
-                    or section == "approximator" and loop in LOOP_OUTPUTS):
-                raise ConfigError(key, describe(parameters[key]), f"controller.<one of {sorted(CONTROLLER_PARAMETERS)}> "
-                                  f"or approximator.<loop1|loop2|loop3>.<one of {sorted(APPROXIMATOR_PARAMETERS)}>")
+            if key not in CONTROLLER_PARAMETERS:
+                raise ConfigError(f"controller.{key}", describe(parameters[key]),
+                                  f"a per-environment controller parameter, one of {sorted(CONTROLLER_PARAMETERS)}")
         for name, zero_ok in CONTROLLER_PARAMETERS.items():
-            value = parameters.get(f"controller.{name}", getattr(cfg, name))
+            value = parameters.get(name, getattr(cfg, name))
             self.register_buffer(name, _checks.batch_parameter(
                 f"controller.{name}", value, B, dt, dev, (lambda g: g >= 0) if zero_ok else (lambda g: g > 0),
                 "a finite number >= 0" if zero_ok else "a positive finite number"))
-        self.loop_cfg = approximators
-        self.approx = nn.ModuleDict({
-            loop: _build(loop, approximators[loop], n_out, B, seed + i, dt, dev, parameters)
-            for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items())
-        })
-        self._scales = {k: torch.tensor(list(c.scales), dtype=dt, device=dev) for k, c in approximators.items()}
+        self.loop_cfg = loops
+        if set(approximators) != set(LOOP_OUTPUTS):
+            raise ValueError(f"approximators for {sorted(approximators)}: expected one per loop {list(LOOP_OUTPUTS)}")
+        for loop, a in approximators.items():
+            if a.batch_size != B or a.n_in != len(loops[loop].inputs) or a.n_out != LOOP_OUTPUTS[loop]:
+                raise ValueError(f"{loop}'s approximator is ({a.n_in} -> {a.n_out}, B = {a.batch_size}); expected "
+                                 f"({len(loops[loop].inputs)} -> {LOOP_OUTPUTS[loop]}, B = {B})")
+        self.approx = nn.ModuleDict(dict(approximators))
+        self._scales = {k: torch.tensor(list(c.scales), dtype=dt, device=dev) for k, c in loops.items()}
         self.max_deflection = float(max_deflection)
         self.ctx = {"trim_alpha": trim.alpha.to(dev, dt), "trim_V": trim.x[:, 3].to(dev, dt),
                     "trim_delta_e": trim.u[:, 0].to(dev, dt)}

@@ -52,7 +52,7 @@ def _hparams(cfg: ExperimentConfig) -> dict:
     every overridden key with its value, the seed, and the main gains (their values, whatever set them)."""
     a = cfg.approximator
     hp: dict = {"seed": cfg.seed, "scenario": cfg.scenario.name, "approximator": a.name,
-                "loop1": a.loop1.kind, "loop2": a.loop2.kind, "loop3": a.loop3.kind,
+                **{loop: getattr(a, loop)._target_ or getattr(a, loop).kind for loop in ("loop1", "loop2", "loop3")},
                 "batch_size": cfg.sim.batch_size, "k2": cfg.controller.k2, "k3": cfg.controller.k3,
                 "tau2": cfg.controller.tau2, "tau3": cfg.controller.tau3, "gamma_w3": a.loop3.gamma_w,
                 "sigma_w3": a.loop3.sigma_w, "uncertainty_aero": float(cfg.uncertainty.ranges.get("aero", 0.0))}

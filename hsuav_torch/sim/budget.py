@@ -12,7 +12,8 @@ import os
 import torch
 
 from ..config import ExperimentConfig, batch_size
-from ..control.dsc import LOOP_OUTPUTS, approximator_arguments
+from ..control.dsc import LOOP_OUTPUTS
+from .instantiate import approximator_arguments
 from ..errors import ConfigError
 
 __all__ = ["memory_estimate", "available_memory", "check_memory"]

@@ -25,6 +25,7 @@ from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 from .faults import Faults
 from .grid import ParameterGrid, parameter_grid
+from .instantiate import build_approximators
 from .metrics import DIVERGENCE_REASONS, StreamingMetrics
 from .plant import ActuatedPlant
 from .budget import check_memory
@@ -92,9 +93,13 @@ def build(cfg: ExperimentConfig):
     faults = Faults(cfg.faults, B, dtype, vehicle.device, cfg.seed, ids)
     plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
-    parameters = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys}
+    values = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys}
+    approximators = build_approximators(loops, B, cfg.seed, dtype, vehicle.device,
+                                        {k: v for k, v in values.items() if k.startswith("approximator.")})
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(act.max_deflection_deg), scenario.mode, cfg.seed, parameters)
+                                          math.radians(act.max_deflection_deg), approximators, scenario.mode,
+                                          {k.removeprefix("controller."): v for k, v in values.items()
+                                           if k.startswith("controller.")})
     return vehicle, plant, controller, scenario, tr
 
 

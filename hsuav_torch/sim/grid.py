@@ -30,7 +30,8 @@ __all__ = ["ParameterGrid", "parameter_grid", "grid_keys", "flatten_grid", "poin
 
 def grid_keys() -> list[str]:
     """Every key a grid may vary: ``controller.<name>`` and ``approximator.<loop>.<name>``."""
-    from ..control.dsc import APPROXIMATOR_PARAMETERS, CONTROLLER_PARAMETERS, LOOP_OUTPUTS
+    from ..approximators import APPROXIMATOR_PARAMETERS
+    from ..control.dsc import CONTROLLER_PARAMETERS, LOOP_OUTPUTS
 
     return ([f"controller.{k}" for k in CONTROLLER_PARAMETERS]
             + [f"approximator.{loop}.{k}" for loop in LOOP_OUTPUTS for k in APPROXIMATOR_PARAMETERS])
@@ -114,7 +115,7 @@ def parameter_grid(cfg) -> ParameterGrid | None:
     :func:`grid_keys`), for a parameter the loop's approximator kind does not have, or for values that are not a
     non-empty list of distinct numbers. The values themselves are checked by :func:`point_config` and the config's
     validation of each point."""
-    from ..control.dsc import approximator_arguments
+    from .instantiate import approximator_arguments
 
     flat = flatten_grid(cfg.grid)
     if not flat:
@@ -127,10 +128,10 @@ def parameter_grid(cfg) -> ParameterGrid | None:
         if key.startswith("approximator."):
             loop, name = key.split(".")[1:]
             loop_cfg = getattr(cfg.approximator, loop)
-            _, kw = approximator_arguments(loop_cfg, cfg.seed)
+            cls, kw = approximator_arguments(loop_cfg, cfg.seed, f"approximator.{loop}")
             if name not in kw:
-                raise ConfigError(f"grid.{key}", values, f"a parameter of {loop}'s approximator kind "
-                                  f"{loop_cfg.kind!r} (it has none called {name!r})")
+                raise ConfigError(f"grid.{key}", values, f"a parameter of {loop}'s approximator "
+                                  f"{cls.__qualname__} (kind {loop_cfg.kind!r}; it has none called {name!r})")
         if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) and not hasattr(values, "__iter__"):
             raise ConfigError(f"grid.{key}", values, "a list of numbers, e.g. [8, 11, 14]")
         values = list(values)

@@ -1,0 +1,112 @@
+"""The approximators of a config, built by Hydra's ``instantiate``: a built-in ``kind`` or any class by ``_target_``.
+
+``approximator.loop3.kind=rbf`` selects a registered class (:data:`hsuav_torch.approximators.APPROXIMATORS`);
+``approximator.loop3._target_=my_module.MyApprox`` selects any importable :class:`~hsuav_torch.approximators.Approximator`
+subclass, the user's own included, with no edit to the package (``examples/approximators/`` has one). The constructor
+gets (n_in, n_out, batch_size, dtype, device), every config key of the loop that its signature names (following
+``**kwargs`` to the base classes: gamma_w, sigma_w, eta, c0, ...; ``seed`` when it takes one), the free-form keys of
+``approximator.<loop>.params``, and a grid's per-environment values as tensors [B]. The constructors validate their
+arguments; an error names the loop's key (``approximator.loop3.gamma_w``).
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import asdict
+from typing import Any, Mapping
+
+import torch
+from hydra.errors import InstantiationException
+from hydra.utils import get_class, instantiate
+from torch import Tensor, nn
+
+from .._checks import describe
+from ..approximators import APPROXIMATOR_PARAMETERS, Approximator, get_approximator
+from ..config import LoopApproximatorConfig
+from ..control.dsc import LOOP_OUTPUTS
+from ..errors import ConfigError, HsuavError
+
+__all__ = ["approximator_class", "approximator_arguments", "build_approximators"]
+
+# Keys of a loop's config that the controller reads, not the approximator.
+_CONTROLLER_KEYS = {"kind", "_target_", "inputs", "scales", "freeze_on_saturation", "adapt", "params"}
+_GIVEN = {"self", "n_in", "n_out", "batch_size", "dtype", "device"}  # passed by the builder
+
+
+def approximator_class(cfg: LoopApproximatorConfig, key: str = "approximator.<loop>") -> type[Approximator]:
+    """The class of a loop's approximator: ``_target_`` (a dotted path) when set, else the registered ``kind``.
+    Raises :class:`ConfigError` naming ``<key>._target_`` for a path that does not import or is no Approximator."""
+    if not cfg._target_:
+        return get_approximator(cfg.kind)
+    try:
+        cls = get_class(cfg._target_)
+    except Exception as err:  # Hydra's ImportError / ValueError say what is missing
+        raise ConfigError(f"{key}._target_", cfg._target_, f"an importable class (module.Class on the Python path): "
+                          f"{str(err).splitlines()[0]}") from None
+    if not (isinstance(cls, type) and issubclass(cls, Approximator)):
+        raise ConfigError(f"{key}._target_", cfg._target_, "a subclass of hsuav_torch.approximators.Approximator")
+    return cls
+
+
+def _keywords(cls: type) -> set[str]:
+    """The keyword arguments ``cls(...)`` accepts, following ``**kwargs`` up the base classes' constructors."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass) or klass in (nn.Module, object):
+            continue
+        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
+        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        if not any(p.kind == p.VAR_KEYWORD for p in params):
+            break
+    return names - _GIVEN
+
+
+def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "approximator.<loop>"
+                           ) -> tuple[type[Approximator], dict[str, Any]]:
+    """(class, keyword arguments) of one loop's approximator: the loop's config keys its constructor names, ``seed``
+    if it takes one, and ``params`` (each must be a keyword the constructor takes)."""
+    cls = approximator_class(cfg, key)
+    accepted = _keywords(cls)
+    kw = {k: v for k, v in asdict(cfg).items() if k in accepted and k not in _CONTROLLER_KEYS}
+    for name, value in cfg.params.items():
+        if name not in accepted:
+            raise ConfigError(f"{key}.params.{name}", value, f"a keyword of {cls.__qualname__}: one of {sorted(accepted)}")
+        kw[name] = value
+    if "seed" in accepted:
+        kw["seed"] = seed
+    return cls, kw
+
+
+def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size: int, seed: int, dtype: torch.dtype,
+                        device: torch.device, parameters: Mapping[str, Tensor] | None = None) -> dict[str, Approximator]:
+    """One approximator per loop (loop1, loop2, loop3), instantiated by Hydra from its config.
+
+    ``parameters``: per-environment values [B] keyed ``approximator.<loop>.<name>`` (a key of
+    :data:`APPROXIMATOR_PARAMETERS` that the loop's class takes), e.g. a grid's points. Loop i's ``seed`` is
+    ``seed + i`` (i = 0, 1, 2)."""
+    parameters = dict(parameters or {})
+    out = {}
+    for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items()):
+        cfg, prefix = loops[loop], f"approximator.{loop}"
+        cls, kw = approximator_arguments(cfg, seed + i, prefix)
+        tensors = {}
+        for key, value in parameters.items():
+            if key.startswith(prefix + "."):
+                name = key[len(prefix) + 1:]
+                if name not in kw or name not in APPROXIMATOR_PARAMETERS:
+                    raise ConfigError(key, describe(value), f"a per-environment parameter of {cls.__qualname__} "
+                                      f"(one of {sorted(set(kw) & set(APPROXIMATOR_PARAMETERS))})")
+                tensors[name] = value
+                del kw[name]
+        node = {"_target_": f"{cls.__module__}.{cls.__qualname__}", **kw}
+        try:
+            out[loop] = instantiate(node, len(cfg.inputs), n_out, batch_size, dtype=dtype, device=device, **tensors)
+        except InstantiationException as err:  # the constructor's own error, with the loop's key
+            cause = err.__cause__
+            if isinstance(cause, ConfigError):
+                name = cause.key.rpartition(".")[2]
+                raise ConfigError(f"{prefix}.{name}", cause.value, cause.expected) from None
+            if isinstance(cause, HsuavError):
+                raise cause from None
+            raise
+    return out
