@@ -8,7 +8,7 @@ approximators + adaptation + streaming metrics + envelope check: a ``ControllerP
 ratios hold on a noisy machine: (a) the NumPy per-environment loop of ``numpy_baseline.py`` run
 sequentially, at the start and at the end of the run (ratios use the mean), (b) the package's eager
 path and, with ``--compile``, its fast path (the whole period as one compiled graph,
-``hsuav_torch.fast_path``). Also: the cost split on the eager path (plant, controller, adaptation,
+``hsuav_torch._lowering``). Also: the cost split on the eager path (plant, controller, adaptation,
 logging) and the peak resident memory per environment without trajectory logging, each batch size in
 a fresh process. Prints a table and writes JSON.
 """
@@ -58,10 +58,10 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     The rate is the mean over at least ``steps`` periods and at least ``min_time`` seconds (s).
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
-    from hsuav_torch.fast_path import compile_step, steady_loop
+    from hsuav_torch._lowering import compile_step, steady_loop
     from hsuav_torch.sim.closed_loop import ControllerPeriod, as_experiment_config, build
     from hsuav_torch.sim.result import SignalRecorder
-    from hsuav_torch.vehicle.dynamics import STATE_NAMES
+    from hsuav_torch.vehicle.state import INPUT_NAMES, STATE_NAMES, stacked
 
     cfg = _cfg(batch, dtype, device)
     cfg.sim.compile = compiled
@@ -116,7 +116,8 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
             split["adaptation (in controller)"] = timed(
                 lambda: [ctrl.approx[k].adapt(X, z, cfg.controller.dt) for k in ("loop2", "loop3")])
             rec = SignalRecorder(4 * steps + 16)
-            split["logging one sample"] = timed(lambda: rec.record(0.0, x=(x, STATE_NAMES), u=(u, ("a", "b", "c", "d"))))
+            split["logging one sample"] = timed(lambda: rec.record(0.0, x=(stacked(x), STATE_NAMES),
+                                                                   u=(stacked(u), INPUT_NAMES)))
     per_step = total / steps
     return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
             "steps": steps, "env_steps_per_s": batch / per_step, "step_ms": per_step * 1e3,

@@ -2,7 +2,8 @@
 
 The public surface: the plant (:func:`atmosphere`, :func:`aero_coefficients`, :class:`WingedCone`,
 :func:`trim`), its data (:class:`VehicleParams`, :class:`UncertaintySpec`, :class:`ActuatorParams`,
-:class:`AeroCorrections`), the approximators (:class:`RBF`, :class:`FullyTunedRBF`, :class:`MLP`,
+:class:`AeroCorrections`), its named states (:class:`VehicleState`, :class:`ControlInput`,
+:class:`ActuatorState`, :func:`named`, :func:`stacked`), the approximators (:class:`RBF`, :class:`FullyTunedRBF`, :class:`MLP`,
 :class:`Zero`), the closed loop (:func:`simulate`, :class:`ExperimentConfig`, :class:`SimResult`)
 and the errors.
 """
@@ -12,13 +13,14 @@ from .config import ExperimentConfig
 from .errors import ArgumentError, ConfigError, DivergenceError, EnvelopeError, HsuavError, TrimError
 from .sim.closed_loop import simulate
 from .sim.result import SimResult
-from .vehicle import (ActuatorParams, AeroCorrections, TrimResult, UncertaintySpec, VehicleParams,
-                      WingedCone, aero_coefficients, atmosphere, trim)
+from .vehicle import (ActuatorParams, ActuatorState, AeroCorrections, ControlInput, TrimResult, UncertaintySpec,
+                      VehicleParams, VehicleState, WingedCone, aero_coefficients, atmosphere, named, stacked, trim)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "VehicleParams",
+    "VehicleState", "ControlInput", "ActuatorState", "named", "stacked",
     "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
     "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
     "HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError",

@@ -51,7 +51,6 @@ BAD_SIGNALS = {
 METHODS = {
     "step": lambda p, x, u: p.step(x, u, 0.002),
     "derivatives": lambda p, x, u: p.derivatives(x, u),
-    "derivative_columns": lambda p, x, u: p.derivative_columns(x, u),
     "forces_moments": lambda p, x, u: p.forces_moments(x, u),
     "coefficients": lambda p, x, u: p.coefficients(x, u, torch.full((B,), 15.0, dtype=torch.float64)),
     "control_effectiveness": lambda p, x, u: p.control_effectiveness(x, u),
@@ -238,7 +237,9 @@ def test_valid_inputs_still_work(xu) -> None:
     plant = H.WingedCone(batch_size=B)
     dx = plant.derivatives(x, u)
     assert dx.shape == (B, 12) and bool(torch.isfinite(dx).all())
-    torch.testing.assert_close(plant.derivatives(x.unbind(-1), list(u.unbind(-1))), dx, rtol=0, atol=0)
+    named = plant.derivatives(H.VehicleState(*x.unbind(-1)), H.ControlInput(*u.unbind(-1)))
+    assert isinstance(named, H.VehicleState)  # the form it was given
+    torch.testing.assert_close(H.stacked(named), dx, rtol=0, atol=0)
     assert plant.step(x, u[:1], np.float64(0.002)).shape == (B, 12)  # an input of batch 1 is broadcast
     assert plant.control_effectiveness(x, u).shape == (B, 3, 3)
     p32 = H.WingedCone(batch_size=B, dtype=torch.float32)

@@ -101,7 +101,7 @@ def test_atmosphere_where_chain_equals_the_table_lookup(monkeypatch) -> None:
 
 
 def test_small_sum_written_out_equals_sum(compiling: None) -> None:
-    from hsuav_torch.fast_path import small_sum
+    from hsuav_torch._lowering import small_sum
 
     t = torch.randn(5, 4, 8, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
     for dim in (1, 2, -1):
@@ -113,7 +113,7 @@ def test_small_sum_written_out_equals_sum(compiling: None) -> None:
 def test_mlp_column_formulation_equals_the_batched_one(activation, modification, normalize, monkeypatch) -> None:
     """N, the robust term and one adaptation step (with frozen environments) entry by entry, as compiled."""
     from hsuav_torch.approximators import MLP
-    from hsuav_torch.fast_path import SMALL_BATCH
+    from hsuav_torch._lowering import SMALL_BATCH
 
     B, g = SMALL_BATCH, torch.Generator().manual_seed(4)  # the columns are traced from SMALL_BATCH environments on
     X, z = torch.randn(B, 4, dtype=torch.float64, generator=g), torch.randn(B, 3, dtype=torch.float64, generator=g)
@@ -138,7 +138,7 @@ def test_compiled_mlp_laws_update_the_batch_last_weights() -> None:
     """Compiled at SMALL_BATCH environments (the column formulation), N + robust term and the laws leave the same
     weights as the eager laws, period after period, stored batch-last again (float64)."""
     from hsuav_torch.approximators import MLP
-    from hsuav_torch.fast_path import SMALL_BATCH, compile_step
+    from hsuav_torch._lowering import SMALL_BATCH, compile_step
 
     B, g = SMALL_BATCH, torch.Generator().manual_seed(6)
     eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
@@ -164,7 +164,7 @@ def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
     """From SMALL_BATCH environments on, each weight entry is a contiguous [B] column (what the compiled laws
     vectorise along); below it the weights are contiguous [B, ...] tensors."""
     from hsuav_torch.approximators import MLP
-    from hsuav_torch.fast_path import SMALL_BATCH
+    from hsuav_torch._lowering import SMALL_BATCH
 
     large, small = MLP(4, 3, SMALL_BATCH, hidden=5), MLP(4, 3, 7, hidden=5)
     assert large.W.shape == (SMALL_BATCH, 5, 3) and large.W.permute(1, 2, 0).is_contiguous()
@@ -220,15 +220,14 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
         torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)
 
 
-def test_plant_rk4_over_state_columns_equals_the_tensor_step(monkeypatch) -> None:
-    """At SMALL_BATCH environments under compile the plant integrates the 17 state columns; eagerly (compile-time
-    branch forced) it gives the tensor RK4's state and fit-range flags, with a stuck rudder and a weakened elevon."""
+def test_plant_rk4_over_named_state_equals_a_written_out_rk4(monkeypatch) -> None:
+    """The plant's RK4 over its named state (foreach updates of the 17 components) against the classical RK4 written
+    out over the stacked [B, 17] state, with a stuck rudder and a weakened elevon; and the fit-range flags."""
     from hsuav_torch.config import FaultConfig
-    from hsuav_torch.fast_path import SMALL_BATCH
     from hsuav_torch.sim.faults import Faults
-    from hsuav_torch.sim.plant import ActuatedPlant
+    from hsuav_torch.sim.plant import ActuatedPlant, PlantState
 
-    B, g = SMALL_BATCH, torch.Generator().manual_seed(3)
+    B, g = 64, torch.Generator().manual_seed(3)
     tr = H.trim(H.WingedCone())
     faults = Faults(FaultConfig(onset_time=0.0, effectiveness={"left": 0.6}, stuck_surface="rudder"), B,
                     torch.float64, torch.device("cpu"), seed=0)
@@ -237,11 +236,29 @@ def test_plant_rk4_over_state_columns_equals_the_tensor_step(monkeypatch) -> Non
     x = tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g)
     u = tr.u.expand(B, 4) + 0.2 * torch.randn(B, 4, dtype=torch.float64, generator=g)  # some beyond 20 deg
     s = plant.initial_state(x, u)
-    faults.update(0.0, s[:, 12:15])
+    faults.update(0.0, torch.stack(s.actuators[:3], -1))
     assert faults.stuck.any() and not faults.stuck.all()
-    uc = u + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g)
-    tensor_step = plant.advance(s, uc, 0.002)
-    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
-    column_step = plant.advance(s, uc, 0.002)
-    torch.testing.assert_close(column_step[0], tensor_step[0], rtol=1e-13, atol=1e-13)
-    assert torch.equal(column_step[1], tensor_step[1]) and tensor_step[1].any() and not tensor_step[1].all()
+    uc = H.named(H.ControlInput, u + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g))
+    flat = lambda p: torch.cat((H.stacked(p.vehicle), H.stacked(p.actuators)), -1)  # noqa: E731
+    f = lambda y: flat(plant.derivatives(PlantState(H.named(H.VehicleState, y[:, :12]),  # noqa: E731
+                                                    H.named(H.ActuatorState, y[:, 12:])), uc))
+    y, dt = flat(s), 0.002
+    k1 = f(y)
+    k2 = f(y + 0.5 * dt * k1)
+    k3 = f(y + 0.5 * dt * k2)
+    k4 = f(y + dt * k3)
+    expected = y + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+    stepped, outside = plant.advance(s, uc, dt)
+    torch.testing.assert_close(flat(stepped), expected, rtol=1e-13, atol=1e-13)
+    assert outside.any() and not outside.all()
+    assert torch.equal(outside, vehicle.outside_fit_range(x, plant.actuators.output(H.stacked(s.actuators))))
+
+
+def test_compile_time_branches_live_in_the_lowering_module() -> None:
+    """One switch (hsuav_torch._lowering.compiled): no other module tests whether it is being traced."""
+    from pathlib import Path
+
+    root = Path(H.__file__).parent
+    found = sorted(str(p.relative_to(root)) for p in root.rglob("*.py")
+                   if p.name != "_lowering.py" and "is_compiling" in p.read_text())
+    assert found == []

@@ -25,12 +25,17 @@ def test_loss_of_effectiveness_and_bias_change_what_the_airframe_feels(trim_defa
     plant, clean = ActuatedPlant(vehicle, faults=f), ActuatedPlant(vehicle)
     u = trim_default.u.repeat(3, 1)
     s = plant.initial_state(trim_default.x.repeat(3, 1), u)
-    ds, ds0 = plant.derivatives(s, u), clean.derivatives(s, u)
+    ds, ds0 = (_flat(p.derivatives(s, H.named(H.ControlInput, u))) for p in (plant, clean))
     torch.testing.assert_close(ds[[0, 2]], ds0[[0, 2]], rtol=0, atol=0)  # other environments untouched
     dl, dr = (u[1, 0] + u[1, 1]).item(), (u[1, 0] - u[1, 1]).item()
     u_eff = torch.tensor([[0.5 * (0.5 * dl + dr), 0.5 * (0.5 * dl - dr), u[1, 2].item() + math.radians(2.0),
                            u[1, 3].item()]], dtype=torch.float64)
-    torch.testing.assert_close(ds[1, :12], vehicle.select([1]).derivatives(s[1:2, :12], u_eff)[0])
+    torch.testing.assert_close(ds[1, :12], vehicle.select([1]).derivatives(H.stacked(s.vehicle)[1:2], u_eff)[0])
+
+
+def _flat(s) -> torch.Tensor:
+    """A PlantState (or its derivative) as one tensor [B, 17]."""
+    return torch.cat((H.stacked(s.vehicle), H.stacked(s.actuators)), -1)
 
 
 def test_stuck_surface_stops_at_onset() -> None:

@@ -8,7 +8,7 @@ from torch import Tensor, nn
 from .. import _checks
 from .._checks import Parameter
 from ..errors import ConfigError
-from ..fast_path import small_sum
+from .._lowering import small_sum
 
 __all__ = ["Approximator", "MODIFICATIONS", "APPROXIMATOR_PARAMETERS"]
 

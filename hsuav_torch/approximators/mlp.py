@@ -8,7 +8,7 @@ from torch import Tensor
 from .. import _checks
 from .._checks import Parameter
 from ..errors import ConfigError
-from ..fast_path import add_all, batch_last, compiling_columns, small_sum
+from .._lowering import add_all, batch_last, compiling_columns, small_sum
 from .base import Approximator
 
 __all__ = ["MLP", "ACTIVATIONS"]

@@ -7,8 +7,9 @@ Step 3: u = u0 + b2,nom^-1 (-k3 z3 - f3,nom + x3d_dot - b1^T z2 - N3 - v3). A PI
 throttle through the nominal thrust and drag. The nominal model is the plant with nominal
 parameters and every approximator adapts per environment.
 
-Vectors are computed as their columns [B] (:func:`hsuav_torch.fast_path.columns`) and small matrices as their
-entries row by row (:func:`hsuav_torch.fast_path.rows`): every operation of the step is then elementwise over the
+The state and the inputs are named (:mod:`hsuav_torch.vehicle.state`), other vectors are computed as their columns
+[B] and small matrices as their
+entries row by row (:func:`hsuav_torch.columns.rows`): every operation of the step is then elementwise over the
 batch, which a compiled period fuses into few loops over B. Tensors [B, n] are formed only where an approximator
 reads them and for the telemetry.
 """
@@ -26,9 +27,11 @@ from .._checks import describe
 from ..approximators import Approximator
 from ..config import ControllerConfig, LoopApproximatorConfig
 from ..errors import ConfigError
-from ..fast_path import add_all, columns, rows, stack_rows
+from .._lowering import add_all
+from ..columns import rows, stack_rows
 from ..vehicle.dynamics import WingedCone
 from ..vehicle.actuators import surfaces_beyond
+from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
@@ -103,18 +106,19 @@ def throttle_for_thrust_coefficient(ct: Tensor) -> Tensor:
 
 
 # Approximator input features: name -> f(context) [B]. Deviations from the nominal trim, in SI units. The context
-# holds the measured state "x", the deflections "u0" and the errors "z1", "z2" as their columns [B].
+# holds the measured state "x" (VehicleState), the deflections "u0" (ControlInput) and the errors "z1", "z2" as
+# their columns [B].
 FEATURES: dict[str, Callable[[dict], Tensor]] = {
-    "alpha": lambda c: c["x"][6] - c["trim_alpha"],
-    "beta": lambda c: c["x"][7],
-    "mu": lambda c: c["x"][8],
-    "p": lambda c: c["x"][9],
-    "q": lambda c: c["x"][10],
-    "r": lambda c: c["x"][11],
-    "V": lambda c: c["x"][3] - c["trim_V"],
-    "delta_e": lambda c: c["u0"][0] - c["trim_delta_e"],
-    "delta_a": lambda c: c["u0"][1],
-    "delta_r": lambda c: c["u0"][2],
+    "alpha": lambda c: c["x"].alpha - c["trim_alpha"],
+    "beta": lambda c: c["x"].beta,
+    "mu": lambda c: c["x"].mu,
+    "p": lambda c: c["x"].p,
+    "q": lambda c: c["x"].q,
+    "r": lambda c: c["x"].r,
+    "V": lambda c: c["x"].V - c["trim_V"],
+    "delta_e": lambda c: c["u0"].delta_e - c["trim_delta_e"],
+    "delta_a": lambda c: c["u0"].delta_a,
+    "delta_r": lambda c: c["u0"].delta_r,
     "z_gamma": lambda c: c["z1"][0],
     "z_chi": lambda c: c["z1"][1],
     "z_alpha": lambda c: c["z2"][0],
@@ -189,23 +193,22 @@ class DynamicSurfaceController(nn.Module):
         self.filter3 = FirstOrderFilter(self.tau3)
         self.delta_bar = FirstOrderFilter(self.tau_delta)
 
-    def model_terms(self, x: Tensor | Sequence[Tensor], u0: Tensor | Sequence[Tensor]
-                    ) -> tuple[dict[str, Tensor], Columns, Rows]:
-        """Nominal forces and moments, the 12 columns [B] of the state derivative and the entries [B] of b2
-        (rows p, q, r; columns delta_e, delta_a, delta_r) at (x, u0), given as tensors or as their columns."""
+    def model_terms(self, x: VehicleState, u0: ControlInput) -> tuple[dict[str, Tensor], VehicleState, Rows]:
+        """Nominal forces and moments, the state derivative and the entries [B] of b2 (rows p, q, r; columns
+        delta_e, delta_a, delta_r) at (x, u0)."""
         fm = self.model.forces_moments(x, u0)
         return fm, self.model.derivatives_from_forces(x, fm), self.model.control_effectiveness_rows(x, u0)
 
     # --- setup --------------------------------------------------------------------------------------
-    def reset(self, x: Tensor, u0: Tensor) -> None:
-        """Initialise references at the measured state x [B, 12] and deflections u0 [B, 4]."""
-        xc = columns(x)
-        self.prefilter.reset(xc[4:6] if self.flight_path else xc[6:9])
+    def reset(self, x: Tensor | VehicleState, u0: Tensor | ControlInput) -> None:
+        """Initialise references at the measured state x ([B, 12] or named) and deflections u0 ([B, 4] or named)."""
+        x = named(VehicleState, x)
+        self.prefilter.reset((x.gamma, x.chi) if self.flight_path else (x.alpha, x.beta, x.mu))
         self.filter2.x = self.filter3.x = None
-        self.delta_bar.x = tuple(c.clone() for c in columns(u0))
-        self.alpha_d = xc[6].clone()
-        self.mu_d = xc[8].clone()
-        self.v_int = torch.zeros_like(xc[3])
+        self.delta_bar.x = ControlInput(*(c.clone() for c in named(ControlInput, u0)))
+        self.alpha_d = x.alpha.clone()
+        self.mu_d = x.mu.clone()
+        self.v_int = torch.zeros_like(x.V)
 
     def features(self, loop: str, ctx: dict) -> Tensor:
         """Scaled approximator input X [B, n_in] of ``loop``."""
@@ -213,9 +216,10 @@ class DynamicSurfaceController(nn.Module):
         return torch.stack(cols, dim=-1) / self._scales[loop]
 
     # --- the control law -------------------------------------------------------------------------------
-    def _inversion(self, x: Columns, a: Columns, fm: dict[str, Tensor], u_bar: Columns) -> tuple[Tensor, Tensor]:
+    def _inversion(self, x: VehicleState, a: Columns, fm: dict[str, Tensor], u_bar: ControlInput
+                   ) -> tuple[Tensor, Tensor]:
         """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (DESIGN.md s. 3)."""
-        m, g, V, gam = self.model.mass, self.model.gravity, x[3], x[4]
+        m, g, V, gam = self.model.mass, self.model.gravity, x.V, x.gamma
         y1 = m * V * a[0] + m * g * torch.cos(gam)
         y2 = m * V * torch.cos(gam) * a[1]
         mu_max = math.radians(self.cfg.mu_max_deg)
@@ -237,33 +241,34 @@ class DynamicSurfaceController(nn.Module):
         alpha = alpha.clamp(math.radians(self.cfg.alpha_min_deg), math.radians(self.cfg.alpha_max_deg))
         return alpha, mu_d
 
-    def step(self, x: Tensor, u0: Tensor, cmd: dict[str, Tensor], dt: float) -> tuple[Tensor, dict[str, Tensor]]:
+    def step(self, x: Tensor | VehicleState, u0: Tensor | ControlInput, cmd: dict[str, Tensor], dt: float
+             ) -> tuple[ControlInput, dict[str, Tensor]]:
         """One controller period.
 
         Parameters
         ----------
-        x : Tensor [B, 12], measured state.  u0 : Tensor [B, 4], measured actuator outputs.
+        x : measured state ([B, 12] or named).  u0 : measured actuator outputs ([B, 4] or named).
         cmd : dict with ``x2c`` [B, 3] (alpha, beta, mu commands, rad; attitude mode) or ``x1c`` [B, 2]
             (gamma, chi, rad) and ``beta_c`` [B] (flight-path mode), and ``V_c`` [B] (m/s).
         dt : float, controller period (s).
 
         Returns
         -------
-        u_cmd : Tensor [B, 4], actuator commands [de, da, dr (rad), phi].
+        u_cmd : ControlInput, actuator commands [de, da, dr (rad), phi], each [B].
         telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3 [B, n], approximator outputs, b2
             [B, 3, 3], ...).
         """
         model = self.model
-        xc, uc = columns(x), columns(u0)
-        x2, x3 = xc[6:9], xc[9:12]
+        xc, uc = named(VehicleState, x), named(ControlInput, u0)
+        x2, x3 = (xc.alpha, xc.beta, xc.mu), (xc.p, xc.q, xc.r)
         fm, dx, b2 = self.model_terms(xc, uc)
-        b1 = b1_rows(xc[6], xc[7])
+        b1 = b1_rows(xc.alpha, xc.beta)
         u_bar, _ = self.delta_bar.output(uc)
-        ctx = {**self.ctx, "x": xc, "u0": uc, "z1": (torch.zeros_like(xc[0]),) * 2}
+        ctx = {**self.ctx, "x": xc, "u0": uc, "z1": (torch.zeros_like(xc.h),) * 2}
         tel: dict[str, Tensor] = {}
         if self.flight_path:
             ref1, ref1_dot = self.prefilter.x, self.prefilter.v
-            z1 = (xc[4] - ref1[0], torch.remainder(xc[5] - ref1[1] + math.pi, 2 * math.pi) - math.pi)
+            z1 = (xc.gamma - ref1[0], torch.remainder(xc.chi - ref1[1] + math.pi, 2 * math.pi) - math.pi)
             ctx["z1"] = z1
             a = tuple(rd - self.k1 * z for rd, z in zip(ref1_dot, z1))
             alpha_d, mu_d = self._inversion(xc, a, fm, u_bar)
@@ -282,25 +287,25 @@ class DynamicSurfaceController(nn.Module):
             x2d, x2d_dot = self.prefilter.x, self.prefilter.v
         z2 = tuple(a - b for a, b in zip(x2, x2d))
         ctx["z2"] = z2
-        f2 = tuple(d - bx for d, bx in zip(dx[6:9], matvec(b1, x3)))
+        f2 = tuple(d - bx for d, bx in zip((dx.alpha, dx.beta, dx.mu), matvec(b1, x3)))
         X2, z2_t = self.features("loop2", ctx), torch.stack(z2, -1)
         n2, r2 = self.approx["loop2"](X2), self.approx["loop2"].robust(X2, z2_t)
-        x3_bar = matvec(b1_inverse_rows(xc[6], xc[7]), tuple(
+        x3_bar = matvec(b1_inverse_rows(xc.alpha, xc.beta), tuple(
             -self.k2 * z - f + xd - n - r for z, f, xd, n, r in zip(z2, f2, x2d_dot, n2.unbind(-1), r2.unbind(-1))))
         x3d, x3d_dot = self.filter3.output(x3_bar)
         z3 = tuple(a - b for a, b in zip(x3, x3d))
         X3, z3_t = self.features("loop3", ctx), torch.stack(z3, -1)
         n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3_t)
         rhs = tuple(-self.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
-            z3, dx[9:12], x3d_dot, matvec(transpose(b1), z2), n3.unbind(-1), v3.unbind(-1)))
+            z3, (dx.p, dx.q, dx.r), x3d_dot, matvec(transpose(b1), z2), n3.unbind(-1), v3.unbind(-1)))
         surfaces = tuple(u + du for u, du in zip(uc[:3], solve3_columns(b2, rhs)))
         # Speed: PI through the nominal thrust and drag, V_dot = (T cos a cos b - D)/m - g sin gamma.
-        zv = xc[3] - cmd["V_c"]
+        zv = xc.V - cmd["V_c"]
         v_dot_d = -self.k_v * zv - self.k_vi * self.v_int
-        thrust_d = (fm["D"] + model.mass * (v_dot_d + model.gravity * torch.sin(xc[4]))) / (
-            torch.cos(xc[6]) * torch.cos(xc[7]))
+        thrust_d = (fm["D"] + model.mass * (v_dot_d + model.gravity * torch.sin(xc.gamma))) / (
+            torch.cos(xc.alpha) * torch.cos(xc.beta))
         phi_c = throttle_for_thrust_coefficient(thrust_d / (fm["qbar"] * model.s_ref))
-        u_cmd = torch.stack((*surfaces, phi_c), -1)
+        u_cmd = ControlInput(*surfaces, phi_c)
         # Adaptation, frozen per environment while a surface saturates if so configured.
         sat = self._saturated(surfaces)
         for loop, X, z in (("loop2", X2, z2_t), ("loop3", X3, z3_t)):

@@ -1,6 +1,6 @@
 """Linear filters advanced exactly (zero-order hold) at the controller rate.
 
-A filter's signal is a tensor [B, n] or the tuple of its n columns [B] (:func:`hsuav_torch.fast_path.columns`);
+A filter's signal is a tensor [B, n] or the tuple of its n columns [B] (:func:`hsuav_torch.columns.columns`);
 the state then has the same form, and each column is filtered on its own (the filters are diagonal). The
 controller passes columns, so that a compiled period keeps every filter state as [B] vectors.
 
@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from .._checks import Parameter
-from ..fast_path import State, map_columns
+from ..columns import State, map_columns
 
 __all__ = ["FirstOrderFilter", "SecondOrderPrefilter"]
 

@@ -16,18 +16,19 @@ from typing import Any, Sequence
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
+from torch.utils import _pytree as pytree
 
 from ..config import EnvelopeConfig, ExperimentConfig, batch_size, env_ids, validate
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
-from ..fast_path import compile_step, steady_loop
+from .._lowering import compile_step, steady_loop
 from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
-from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
+from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, named, stacked
 from .faults import Faults
 from .grid import ParameterGrid, parameter_grid
 from .instantiate import build_approximators
 from .metrics import DIVERGENCE_REASONS, StreamingMetrics
-from .plant import ActuatedPlant
+from .plant import ActuatedPlant, PlantState
 from .budget import check_memory
 from .result import SignalRecorder, SimResult
 from .scenarios import get_scenario
@@ -173,21 +174,20 @@ def commands_from_row(names: tuple[str, ...], row: Tensor, mode: str, B: int) ->
     return out
 
 
-def _divergence(x: Tensor, env: EnvelopeConfig) -> tuple[Tensor, Tensor]:
+def _divergence(x: VehicleState, env: EnvelopeConfig) -> tuple[Tensor, Tensor]:
     """(diverged [B] bool, index into DIVERGENCE_REASONS [B] of the first failed check, -1 if none) from the envelope
-    checks of the state x [B, 12]. Elementwise over the state's columns (no [B, 6] stack of the checks)."""
+    checks of the state x. Elementwise over the state's components (no [B, 6] stack of the checks)."""
     from ..vehicle.atmosphere import atmosphere
 
-    xc = x.unbind(-1)
-    mach = xc[3] / atmosphere(xc[0].clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
-    checks = (~functools.reduce(operator.and_, (torch.isfinite(c) for c in xc)),
-              xc[6].abs() > math.radians(env.alpha_max_deg),
-              xc[7].abs() > math.radians(env.beta_max_deg),
-              (xc[9].abs() > env.rate_max_rad_s) | (xc[10].abs() > env.rate_max_rad_s)
-              | (xc[11].abs() > env.rate_max_rad_s),
+    mach = x.V / atmosphere(x.h.clamp(0.0, 86_000.0), check=False)["speed_of_sound"]
+    rate_max = env.rate_max_rad_s
+    checks = (~functools.reduce(operator.and_, (torch.isfinite(c) for c in x)),
+              x.alpha.abs() > math.radians(env.alpha_max_deg),
+              x.beta.abs() > math.radians(env.beta_max_deg),
+              (x.p.abs() > rate_max) | (x.q.abs() > rate_max) | (x.r.abs() > rate_max),
               (mach < env.mach_min) | (mach > env.mach_max),
-              (xc[0] < env.altitude_min) | (xc[0] > env.altitude_max))
-    reason = torch.full_like(xc[0], -1, dtype=torch.long)
+              (x.h < env.altitude_min) | (x.h > env.altitude_max))
+    reason = torch.full_like(x.h, -1, dtype=torch.long)
     for i in reversed(range(len(checks))):  # the first failed check wins
         reason = torch.where(checks[i], i, reason)
     return reason >= 0, reason
@@ -199,18 +199,18 @@ class ControllerPeriod:
     Measure, run the controller (its adaptation and filters included), accumulate the metrics, integrate the
     plant over the period in ``n_sub`` steps of ``dt`` with the commands held, count fit-range exits, and check
     the flight envelope, freezing diverged environments. No host synchronisation and no Python that depends on
-    the data, so that ``torch.compile`` makes one graph of it (:func:`~hsuav_torch.fast_path.compile_step`).
+    the data, so that ``torch.compile`` makes one graph of it (:func:`~hsuav_torch._lowering.compile_step`).
 
-    Call with the joint state ``s`` [B, 17], the measured surfaces of the previous period ``u_prev`` [B, 4] and
-    one row of :func:`command_table`. Returns a dict: ``s`` (next joint state, frozen where diverged),
-    ``u_meas`` [B, 4], ``new`` (bool [B], diverged in this period), ``reason`` (index into DIVERGENCE_REASONS
-    [B]), ``exits`` (fit-range exits per environment [B] in this period) and, with ``telemetry`` (what a run
-    that logs trajectories needs), ``x`` [B, 12], ``u_cmd`` [B, 4], ``cmd`` and ``tel`` (the controller's
-    telemetry). Without them the compiled period has a third of the outputs, 30-40 % less call overhead at B = 1.
+    Call with the joint state ``s`` (a PlantState), the measured surfaces of the previous period ``u_prev`` (a
+    ControlInput) and one row of :class:`CommandStream`. Returns a dict: ``s`` (next joint state, frozen where
+    diverged), ``u_meas`` (ControlInput), ``new`` (bool [B], diverged in this period), ``reason`` (index into
+    DIVERGENCE_REASONS [B]), ``exits`` (fit-range exits per environment [B] in this period) and, with ``telemetry``
+    (what a run that logs trajectories needs), ``x`` (VehicleState), ``u_cmd`` (ControlInput), ``cmd`` and ``tel``
+    (the controller's telemetry). Without them the compiled period has a third of the outputs, 30-40 % less call overhead at B = 1.
     """
 
     def __init__(self, plant: ActuatedPlant, ctrl: DynamicSurfaceController, metrics: StreamingMetrics,
-                 cfg: ExperimentConfig, mode: str, names: tuple[str, ...], u_trim: Tensor,
+                 cfg: ExperimentConfig, mode: str, names: tuple[str, ...], u_trim: ControlInput,
                  telemetry: bool = True) -> None:
         self.plant, self.ctrl, self.metrics, self.faults = plant, ctrl, metrics, plant.faults
         self.mode, self.names, self.u_trim, self.telemetry = mode, names, u_trim, telemetry
@@ -219,8 +219,8 @@ class ControllerPeriod:
 
     @classmethod
     def at_trim(cls, cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
-                n_periods: int, telemetry: bool = True) -> tuple["ControllerPeriod", Tensor, CommandStream]:
-        """(period, initial joint state [B, 17], the commands of periods 0 .. n_periods - 1) for a run of ``scenario``
+                n_periods: int, telemetry: bool = True) -> tuple["ControllerPeriod", PlantState, CommandStream]:
+        """(period, initial joint state, the commands of periods 0 .. n_periods - 1) for a run of ``scenario``
         that starts with every environment at the nominal trim ``tr``; resets the controller there."""
         B, dev, dtype = plant.vehicle.batch_size, plant.vehicle.device, plant.vehicle.dtype
         x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
@@ -229,34 +229,38 @@ class ControllerPeriod:
         channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else (
             "gamma", "chi", "alpha", "beta", "mu", "V")
         commands = CommandStream(scenario, tr, cfg, n_periods, x0)
-        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev), cfg, scenario.mode, commands.names, u_trim,
-                     telemetry)
-        return period, plant.initial_state(x0, u_trim), commands
+        # Contiguous [B] components (not column views of x0, u_trim): a compiled period's inputs then keep one layout
+        # from the first period on, as its outputs have it, and its tensor guards (strides) always hold.
+        own = functools.partial(pytree.tree_map, torch.Tensor.contiguous)
+        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev), cfg, scenario.mode, commands.names,
+                     own(named(ControlInput, u_trim)), telemetry)
+        return period, own(plant.initial_state(x0, u_trim)), commands
 
-    def control(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
+    def control(self, s: PlantState, u_prev: ControlInput, row: Tensor) -> dict[str, Any]:
         """The controller's half of the period (no plant step): also what the run's last sample does."""
         x, u_meas = self.plant.split(s)
-        cmd = commands_from_row(self.names, row, self.mode, s.shape[0])
+        cmd = commands_from_row(self.names, row, self.mode, x.h.shape[0])
         u_cmd, tel = self.ctrl.step(self.faults.measure(x), u_meas, cmd, self.dtc)
-        errs = {"alpha": x[:, 6] - tel["x2d"][:, 0], "beta": x[:, 7] - tel["x2d"][:, 1],
-                "mu": x[:, 8] - tel["x2d"][:, 2], "V": x[:, 3] - cmd["V_c"]}
+        errs = {"alpha": x.alpha - tel["x2d"][:, 0], "beta": x.beta - tel["x2d"][:, 1],
+                "mu": x.mu - tel["x2d"][:, 2], "V": x.V - cmd["V_c"]}
         if "z1" in tel:
             errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
-        um, ut, up = u_meas.unbind(-1), self.u_trim.unbind(-1), u_prev.unbind(-1)
-        self.metrics.update(errs, [um[i] - ut[i] for i in range(3)], [(um[i] - up[i]) / self.dtc for i in range(3)],
-                            tel["saturated"])
+        surfaces = range(3)  # delta_e, delta_a, delta_r
+        self.metrics.update(errs, [u_meas[i] - self.u_trim[i] for i in surfaces],
+                            [(u_meas[i] - u_prev[i]) / self.dtc for i in surfaces], tel["saturated"])
         return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel}
 
-    def __call__(self, s: Tensor, u_prev: Tensor, row: Tensor) -> dict[str, Any]:
+    def __call__(self, s: PlantState, u_prev: ControlInput, row: Tensor) -> dict[str, Any]:
         out = self.control(s, u_prev, row)
         u_cmd = out["u_cmd"]
         s_next, exits = s, torch.zeros_like(self.metrics.diverged, dtype=torch.int64)
         for _ in range(self.n_sub):
             s_next, outside = self.plant.advance(s_next, u_cmd, self.dt)
             exits = exits + outside
-        div, reason = _divergence(s_next[:, :12], self.envelope)
+        div, reason = _divergence(s_next.vehicle, self.envelope)
         new = div & ~self.metrics.diverged
-        s_next = torch.where((div | self.metrics.diverged).unsqueeze(-1), s, s_next)
+        frozen = div | self.metrics.diverged
+        s_next = pytree.tree_map(lambda held, moved: torch.where(frozen, held, moved), s, s_next)
         kept = out if self.telemetry else {"u_meas": out["u_meas"]}
         return {**kept, "s": s_next, "new": new, "reason": reason, "exits": exits}
 
@@ -306,7 +310,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     period, s, table = ControllerPeriod.at_trim(cfg, plant, ctrl, scenario, tr, n_ctrl + 1, telemetry=rec is not None)
     metrics = period.metrics
     run_period = compile_step(period, B) if cfg.sim.compile else period
-    u_prev = period.u_trim.clone()
+    u_prev = period.u_trim
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
@@ -319,7 +323,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k and stop is not None and stop.is_set():
                     raise KeyboardInterrupt("stop requested")
                 t = k * dtc
-                faults.update(t, s[:, 12:15])
+                faults.update(t, torch.stack(s.actuators[:3], -1))
                 s = plant.hold_stuck(s)
                 vehicle.disturbance = faults.disturbance(t)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
@@ -338,7 +342,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 vehicle.count_exits(out["exits"])
                 new = out["new"]
                 if bool(new.any()):
-                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), s[i, :12])
+                    x_last = stacked(s.vehicle)
+                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), x_last[i])
                                 for i in torch.nonzero(new).flatten().tolist()]
                     metrics.mark_diverged(new, t + dtc, out["reason"])
                 s, u_prev = out["s"], out["u_meas"]
@@ -386,14 +391,14 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterG
     return record
 
 
-def _record(rec: SignalRecorder, t: float, x: Tensor, u: Tensor, u_cmd: Tensor, cmd: dict[str, Tensor],
+def _record(rec: SignalRecorder, t: float, x: VehicleState, u: ControlInput, u_cmd: ControlInput, cmd: dict[str, Tensor],
             tel: dict[str, Tensor], ctrl: DynamicSurfaceController, point_size: int
             ) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
     """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names)). The adapted
     tensors are those of the first environment of each block of ``point_size`` (each grid point's environment 0):
     [G, n]."""
     x2 = ("alpha", "beta", "mu")
-    sig = {"x": (x, STATE_NAMES), "u": (u, INPUT_NAMES), "u_cmd": (u_cmd, INPUT_NAMES),
+    sig = {"x": (stacked(x), STATE_NAMES), "u": (stacked(u), INPUT_NAMES), "u_cmd": (stacked(u_cmd), INPUT_NAMES),
            "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),
            "z3": (tel["z3"], ("p", "q", "r")), "N2": (tel["N2"], x2), "N3": (tel["N3"], ("p", "q", "r")),
            "r2": (tel["r2"], x2), "v3": (tel["v3"], ("p", "q", "r")),

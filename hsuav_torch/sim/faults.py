@@ -19,7 +19,7 @@ from torch import Tensor
 
 from ..config import FaultConfig
 from ..counter_rng import environment_indices, normal
-from ..vehicle.dynamics import STATE_NAMES
+from ..vehicle.state import STATE_NAMES, VehicleState, named, stacked
 
 __all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
 
@@ -87,14 +87,16 @@ class Faults:
         """Deflections [B, 3] (left, right, rudder) the airframe feels: effectiveness x position + bias."""
         return surfaces * self.effectiveness + self.bias if self.has_surface_faults else surfaces
 
-    def measure(self, x: Tensor) -> Tensor:
-        """The controller's measurement of the state x [B, 12]: bias plus white noise, a draw of (seed, environment,
-        time of the last :meth:`update` to the microsecond, channel)."""
+    def measure(self, x: VehicleState | Tensor) -> VehicleState | Tensor:
+        """The controller's measurement of the state x (named, or [B, 12]; returned in the same form): bias plus white
+        noise, a draw of (seed, environment, time of the last :meth:`update` to the microsecond, channel)."""
         if not self.has_sensor_faults:
             return x
         seed, ids, stream, channel = self.noise_keys
-        noise = normal(seed, ids, stream, (self.time * 1e6).round().to(torch.int64), channel, dtype=x.dtype)
-        return x + self.sensor_bias + self.noise_std * noise
+        xt = x if isinstance(x, Tensor) else stacked(x)
+        noise = normal(seed, ids, stream, (self.time * 1e6).round().to(torch.int64), channel, dtype=xt.dtype)
+        measured = xt + self.sensor_bias + self.noise_std * noise
+        return measured if isinstance(x, Tensor) else named(VehicleState, measured)
 
     def disturbance(self, t: float) -> Tensor | None:
         """Body moments [B, 3] (N m) at time t, or None."""

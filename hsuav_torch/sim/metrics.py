@@ -8,7 +8,8 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from ..fast_path import add_all, columns
+from .._lowering import add_all
+from ..columns import columns
 
 __all__ = ["StreamingMetrics", "batch_stats", "DIVERGENCE_REASONS"]
 

@@ -5,9 +5,10 @@ from .aero import aero_coefficients
 from .atmosphere import atmosphere
 from .dynamics import INPUT_NAMES, STATE_NAMES, AeroCorrections, WingedCone
 from .presets import PRESETS, VehicleParams, get_preset
+from .state import ActuatorState, ControlInput, VehicleState, named, stacked
 from .trim import TrimResult, trim
 from .uncertainty import UncertaintySpec
 
 __all__ = ["ActuatorParams", "Actuators", "aero_coefficients", "atmosphere", "INPUT_NAMES", "STATE_NAMES",
            "AeroCorrections", "WingedCone", "PRESETS", "VehicleParams", "get_preset", "TrimResult", "trim",
-           "UncertaintySpec"]
+           "UncertaintySpec", "VehicleState", "ControlInput", "ActuatorState", "named", "stacked"]

@@ -14,19 +14,19 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError
-from ..fast_path import columns
 from .dynamics import mix_elevons, unmix_elevons
 from .presets import VehicleParams
+from .state import ActuatorState, ControlInput, in_form_of, named
 
 __all__ = ["ActuatorParams", "Actuators", "surfaces_beyond"]
 
 
 def surfaces_beyond(uc: Tensor | Sequence[Tensor], limit: float, tol: float = 0.0) -> Tensor:
-    """Bool [B, 3]: physical surfaces (left, right elevon, rudder) that commands [de, da, dr, ...] [B, >= 3] (or their
-    columns) put beyond ``limit`` + ``tol`` (rad)."""
-    uc = columns(uc)
-    d_left, d_right = mix_elevons(uc[0], uc[1])
-    return torch.stack((d_left, d_right, uc[2]), dim=-1).abs() > limit + tol
+    """Bool [B, 3]: physical surfaces (left, right elevon, rudder) that commands [de, da, dr, ...] [B, >= 3] (or the
+    sequence of their columns [B], e.g. a ControlInput) put beyond ``limit`` + ``tol`` (rad)."""
+    de, da, dr = (uc.unbind(-1) if isinstance(uc, Tensor) else uc)[:3]
+    d_left, d_right = mix_elevons(de, da)
+    return torch.stack((d_left, d_right, dr), dim=-1).abs() > limit + tol
 
 
 @dataclass(frozen=True)
@@ -59,15 +59,16 @@ class Actuators:
 
     State
     -----
-    xa : Tensor [B, 5] = [delta_left, delta_right, delta_rudder (rad), phi, phi_dot (1/s)]
+    xa : ActuatorState, or Tensor [B, 5] = [delta_left, delta_right, delta_rudder (rad), phi, phi_dot (1/s)]
 
     Inputs
     ------
-    uc : Tensor [B, 4] = [delta_e_cmd, delta_a_cmd, delta_r_cmd (rad), phi_cmd]
+    uc : ControlInput of commands, or Tensor [B, 4] = [delta_e_cmd, delta_a_cmd, delta_r_cmd (rad), phi_cmd]
 
     Output
     ------
-    u : Tensor [B, 4] = [delta_e, delta_a, delta_r, phi], the plant's input (see WingedCone).
+    u : ControlInput [delta_e, delta_a, delta_r, phi], the plant's input (see WingedCone); a tensor [B, 4] for a
+    tensor state.
     The throttle obeys phi'' = omega^2 (phi_cmd - phi) - 2 zeta omega phi' with the command clipped to
     [throttle_min, throttle_max] (VehicleParams); the output phi is clipped to the same range.
     """
@@ -79,36 +80,33 @@ class Actuators:
         self.max_deflection = math.radians(params.max_deflection_deg)
         self.max_rate = math.radians(params.max_rate_deg_s)
 
-    def state_from_output(self, u: Tensor) -> Tensor:
-        """Steady actuator state [B, 5] that outputs ``u`` [B, 4] (e.g. a trim)."""
-        d_left, d_right = mix_elevons(u[:, 0], u[:, 1])
-        return torch.stack((d_left, d_right, u[:, 2], u[:, 3], torch.zeros_like(u[:, 3])), dim=-1)
+    def state_from_output(self, u: Tensor | ControlInput) -> Tensor | ActuatorState:
+        """Steady actuator state that outputs ``u`` (e.g. a trim): an ActuatorState, or [B, 5] for u [B, 4]."""
+        c = named(ControlInput, u)
+        d_left, d_right = mix_elevons(c.delta_e, c.delta_a)
+        return in_form_of(ActuatorState(d_left, d_right, c.delta_r, c.throttle, torch.zeros_like(c.throttle)), u)
 
-    def output(self, xa: Tensor) -> Tensor:
-        """Plant input [B, 4] from the actuator state [B, 5]."""
-        return torch.stack(self.output_columns(xa), dim=-1)
+    def output(self, xa: Tensor | ActuatorState) -> Tensor | ControlInput:
+        """The plant's input from the actuator state: a ControlInput for an ActuatorState, a tensor [B, 4] for a
+        tensor [B, 5]."""
+        a = named(ActuatorState, xa)
+        de, da = unmix_elevons(a.delta_left, a.delta_right)
+        u = ControlInput(de, da, a.delta_rudder, a.throttle.clamp(self.vehicle.throttle_min, self.vehicle.throttle_max))
+        return in_form_of(u, xa)
 
-    def output_columns(self, xa: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
-        """:meth:`output` as its 4 columns [B]; ``xa`` as a tensor [B, 5] or its columns."""
-        xa = columns(xa)
-        de, da = unmix_elevons(xa[0], xa[1])
-        return de, da, xa[2], xa[3].clamp(self.vehicle.throttle_min, self.vehicle.throttle_max)
-
-    def derivatives(self, xa: Tensor, uc: Tensor) -> Tensor:
-        """d xa/dt [B, 5] for commands ``uc`` [B, 4] held over the step."""
-        return torch.stack(self.derivative_columns(xa, uc), dim=-1)
-
-    def derivative_columns(self, xa: Tensor | Sequence[Tensor], uc: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
-        """:meth:`derivatives` as its 5 columns [B]; xa [B, 5] and uc [B, 4] as tensors or as their columns."""
-        xa, uc = columns(xa), columns(uc)
+    def derivatives(self, xa: Tensor | ActuatorState, uc: Tensor | ControlInput) -> Tensor | ActuatorState:
+        """d xa/dt for commands ``uc`` held over the step, in the form of ``xa`` (an ActuatorState of rates, or a
+        tensor [B, 5])."""
+        a, c = named(ActuatorState, xa), named(ControlInput, uc)
         dmax, tau, rmax = self.max_deflection, self.params.tau, self.max_rate
-        cmd = (*mix_elevons(uc[0], uc[1]), uc[2])
-        rates = tuple(((c.clamp(-dmax, dmax) - d) / tau).clamp(-rmax, rmax) for c, d in zip(cmd, xa[:3]))
+        cmd = (*mix_elevons(c.delta_e, c.delta_a), c.delta_r)
+        rates = tuple(((u.clamp(-dmax, dmax) - d) / tau).clamp(-rmax, rmax) for u, d in zip(cmd, a[:3]))
         v = self.vehicle
-        phi_cmd = uc[3].clamp(v.throttle_min, v.throttle_max)
+        phi_cmd = c.throttle.clamp(v.throttle_min, v.throttle_max)
         w = v.engine_omega
-        phi_ddot = w * w * (phi_cmd - xa[3]) - 2.0 * v.engine_zeta * w * xa[4]
-        return (*rates, xa[4], phi_ddot)
+        phi_ddot = w * w * (phi_cmd - a.throttle) - 2.0 * v.engine_zeta * w * a.throttle_rate
+        d = ActuatorState(*rates, a.throttle_rate, phi_ddot)
+        return in_form_of(d, xa)
 
     def saturated(self, uc: Tensor, tol: float = 1e-9) -> Tensor:
         """Bool [B, 3]: surface commands ``uc`` [B, >= 3] beyond the position limit (left, right elevon, rudder)."""

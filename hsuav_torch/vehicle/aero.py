@@ -26,7 +26,7 @@ from torch import Tensor
 
 from .. import _checks
 from ..errors import ArgumentError
-from ..fast_path import add_all
+from .. import _lowering
 
 __all__ = [
     "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives",
@@ -150,15 +150,13 @@ class _PolySet:
     """Polynomials in n variables, evaluated together.
 
     ``polynomials`` is a list of dicts {exponent tuple (n variables): coefficient}, one per output. Eager
-    code evaluates them as (monomials [..., n_mono]) @ (coefficients [n_mono, k]): a few large ops.
-    Under ``torch.compile`` they are written out term by term over the non-zero coefficients only
-    (262 of the 44 x 18 of the fits), elementwise ops that the compiler fuses into the step's kernel
-    instead of materialising the [..., n_mono, n_vars] gather. Both give the same values to rounding.
+    code evaluates them as (monomials [..., n_mono]) @ (coefficients [n_mono, k]): a few large ops;
+    :meth:`columns` lets :mod:`hsuav_torch._lowering` write them out term by term under ``torch.compile``.
     """
 
     def __init__(self, name: str, polynomials: list[dict[tuple[int, ...], float]], n_vars: int) -> None:
         self.name, self.n_vars, self.n_out = name, n_vars, len(polynomials)
-        _POLYSETS[name] = self
+        _lowering.register_polynomials(self)
         self.exps = sorted({e for poly in polynomials for e in poly})
         self.coef = [[poly.get(e, 0.0) for poly in polynomials] for e in self.exps]
         self.max_exp = max(max(e) for e in self.exps)
@@ -185,59 +183,20 @@ class _PolySet:
             self._cache[key] = (flat.to(device), coef.to(device=device, dtype=dtype), exps.to(device=device, dtype=dtype))
         return self._cache[key]
 
-    def _written_out(self, variables: tuple[Tensor, ...], wrt: int | None, cols: range) -> list[Tensor]:
-        powers = [[torch.ones_like(v), v] for v in variables]
-        mono: dict[tuple[int, ...], Tensor] = {}
-
-        def monomial(e: tuple[int, ...]) -> Tensor:
-            if e not in mono:
-                factors = []
-                for v, k in enumerate(e):
-                    while len(powers[v]) <= k:
-                        powers[v].append(powers[v][-1] * variables[v])
-                    if k:
-                        factors.append(powers[v][k])
-                mono[e] = functools.reduce(torch.mul, factors) if factors else powers[0][0]
-            return mono[e]
-
-        return [add_all(c * monomial(e) for e, c in col) if col else torch.zeros_like(variables[0])
-                for col in _terms(self.name, wrt, cols.start, cols.stop)]
-
     def columns(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> list[Tensor]:
         """Values of the polynomials ``cols`` (or their derivatives in variable number ``wrt``), one tensor each, in
-        the broadcast shape of ``variables``. Under ``torch.compile`` they stay separate tensors, so that a consumer
-        reads each where it is computed instead of from a stacked buffer."""
-        variables = torch.broadcast_tensors(*variables)
-        if torch.compiler.is_compiling():
-            return self._written_out(variables, wrt, range(self.n_out)[cols])
-        return list(self(*variables, wrt=wrt, cols=cols).unbind(-1))
+        the broadcast shape of ``variables`` (:func:`hsuav_torch._lowering.polynomial_columns`)."""
+        return _lowering.polynomial_columns(self, variables, wrt, cols)
 
     def __call__(self, *variables: Tensor, wrt: int | None = None, cols: slice = slice(None)) -> Tensor:
-        """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``)."""
-        if torch.compiler.is_compiling():
-            return torch.stack(self.columns(*variables, wrt=wrt, cols=cols), dim=-1)
+        """Values [..., k] of the polynomials ``cols`` (or their derivatives in variable number ``wrt``), evaluated
+        densely (a gather of monomials and a matrix product)."""
         variables = torch.broadcast_tensors(*variables)
         flat, coef, exps = self._tables(variables[0].device, variables[0].dtype, wrt)
         v = torch.stack(variables, dim=-1)  # [..., n_vars]
         powers = torch.pow(v.unsqueeze(-1), exps).flatten(-2)  # [..., n_vars * (max_exp + 1)]
         mono = powers[..., flat].prod(-1)  # [..., n_mono]
         return mono @ coef[:, cols]
-
-
-_POLYSETS: dict[str, "_PolySet"] = {}
-_TERMS: dict[tuple, tuple] = {}
-
-
-@torch.compiler.assume_constant_result
-def _terms(name: str, wrt: int | None, start: int, stop: int) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
-    """Per output start..stop-1 of the polynomial set ``name``: its non-zero (exponents, coefficient) terms,
-    differentiated in ``wrt``. Cached; ``torch.compile`` takes the result as a constant, so it does not guard each
-    of the table's entries (which made the compiled step's guard check cost ~0.2 ms)."""
-    key = (name, wrt, start, stop)
-    if key not in _TERMS:
-        exps, coef = _POLYSETS[name].differentiated(wrt)
-        _TERMS[key] = tuple(tuple((e, row[j]) for e, row in zip(exps, coef) if row[j] != 0.0) for j in range(start, stop))
-    return _TERMS[key]
 
 
 def _columns() -> tuple[list[dict[tuple[int, ...], float]], tuple[str, ...]]:

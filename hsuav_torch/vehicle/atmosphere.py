@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from .. import _checks
+from .._lowering import segment_lookup
 from ..errors import EnvelopeError
 
 __all__ = ["atmosphere", "H_MIN", "H_MAX", "G0"]
@@ -56,34 +57,6 @@ _MRATIO_Z = tuple(80_000.0 + 500.0 * i for i in range(13))
 _MRATIO = (1.0, 0.999996, 0.999988, 0.999969, 0.999938, 0.999904, 0.999864,
            0.999822, 0.999778, 0.999731, 0.999681, 0.999627, 0.999579)
 
-_TABLE_CACHE: dict[tuple[tuple[float, ...], torch.device, torch.dtype], Tensor] = {}
-
-
-def _table(values: tuple[float, ...], like: Tensor) -> Tensor:
-    """``values`` as a tensor on the device and dtype of ``like`` (cached)."""
-    key = (values, like.device, like.dtype)
-    if key not in _TABLE_CACHE:
-        _TABLE_CACHE[key] = torch.tensor(values, device=like.device, dtype=like.dtype)
-    return _TABLE_CACHE[key]
-
-
-def _segment(x: Tensor, bounds: tuple[float, ...], *tables: tuple[float, ...]) -> list[Tensor]:
-    """Entry i of each table, with i the number of ``bounds`` (ascending) at or below ``x`` (any shape).
-
-    Eager code looks the segment up with one ``bucketize`` and gathers (tables as tensors); under
-    ``torch.compile`` it is a chain of ``where`` over the bounds with the entries as constants, elementwise and free
-    of integer indices, so the step's kernel stays vectorised.
-    """
-    if torch.compiler.is_compiling():
-        out = [torch.full_like(x, t[0]) for t in tables]
-        for k, b in enumerate(bounds, start=1):
-            above = x >= b
-            out = [torch.where(above, t[k], o) for o, t in zip(out, tables)]
-        return out
-    i = torch.bucketize(x, _table(bounds, x), right=True)
-    return [_table(t, x)[i] for t in tables]
-
-
 def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
     """US-1976 standard atmosphere at geometric altitude ``h``.
 
@@ -114,7 +87,7 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
                 f"atmosphere: altitude h={h[bad].flatten()[0].item():.6g} m outside the US-1976 range "
                 f"[{H_MIN:.0f}, {H_MAX:.0f}] m")
     geop = R0 * h / (R0 + h)  # geopotential altitude, US-1976 eq. 18
-    hb_i, lb_i, tb_i, pb_i = _segment(geop, _HB[1:], _HB, _LB, _TB, _PB)
+    hb_i, lb_i, tb_i, pb_i = segment_lookup(geop, _HB[1:], _HB, _LB, _TB, _PB)
     t_m = tb_i + lb_i * (geop - hb_i)  # molecular-scale temperature, eq. 23
     isothermal = lb_i == 0.0
     safe_l = torch.where(isothermal, torch.ones_like(lb_i), lb_i)
@@ -125,6 +98,6 @@ def atmosphere(h: Tensor | float, check: bool = True) -> dict[str, Tensor]:
     speed = torch.sqrt(GAMMA * R_AIR * t_m)  # eq. 50: gamma R* T / M = gamma R T_M
     # Kinetic temperature T = T_M M/M0 (eq. 21); M/M0 departs from 1 only above 80 km (Table 8).
     hc = h.clamp(min=_MRATIO_Z[0], max=_MRATIO_Z[-1])
-    z_j, r_j, r_next = _segment(hc, _MRATIO_Z[1:12], _MRATIO_Z, _MRATIO, _MRATIO[1:])  # 12 segments of 0.5 km
+    z_j, r_j, r_next = segment_lookup(hc, _MRATIO_Z[1:12], _MRATIO_Z, _MRATIO, _MRATIO[1:])  # 12 segments of 0.5 km
     ratio = r_j + (hc - z_j) / 500.0 * (r_next - r_j)
     return {"density": density, "temperature": t_m * ratio, "pressure": pressure, "speed_of_sound": speed}

@@ -12,17 +12,16 @@ from torch import Tensor
 
 from .. import _checks
 from ..errors import ArgumentError, ConfigError
-from ..fast_path import columns, stack_rows
+from ..columns import stack_rows
 from . import aero as _aero
 from .atmosphere import G0, atmosphere
 from .presets import PRESETS, VehicleParams, get_preset
 from .propulsion import thrust_coefficient
+from .state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, in_form_of, named, stacked
 from .uncertainty import UncertaintySpec, sample_multipliers
 
 __all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
 
-STATE_NAMES = ("h", "x_north", "x_east", "V", "gamma", "chi", "alpha", "beta", "mu", "p", "q", "r")
-INPUT_NAMES = ("delta_e", "delta_a", "delta_r", "throttle")
 RAD2DEG = 180.0 / math.pi
 _COEFFS = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
 # The columns of each checked argument of the plant's methods (None: a vector [B]).
@@ -115,7 +114,7 @@ class WingedCone:
 
     :meth:`step`, :meth:`derivatives`, :meth:`control_effectiveness` and :meth:`flag_validity` check their x and
     u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
-    given as columns, the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
+    named (:mod:`.state`), the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
     wrong type, shape, dtype or device, on batch sizes that do not broadcast with B, or on NaN or inf (a host
     synchronisation).
 
@@ -188,20 +187,19 @@ class WingedCone:
 
     def _check(self, exact: bool = False, sequence_ok: bool = True, **args: object) -> None:
         """Check the call arguments ``args`` by name (x [N, 12], u [N, 4], alpha and mach [N]; where ``sequence_ok``
-        x and u also as their columns): the plant's dtype and device, finite values, batch sizes N that broadcast
+        x and u also named): the plant's dtype and device, finite values, batch sizes N that broadcast
         with B (``exact``: each N is 1 or B). Raises :class:`ArgumentError`; a host synchronisation."""
         sizes = {name: _checks.signal(name, v, _ARGUMENT_COLUMNS[name], self.dtype, self.device, sequence_ok)
                  for name, v in args.items()}
         _checks.batch(sizes, self.batch_size, exact)
 
     # --- aerodynamics -----------------------------------------------------------------------------
-    def coefficients(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor], mach: Tensor
-                     ) -> dict[str, Tensor]:
+    def coefficients(self, x: Tensor | VehicleState, u: Tensor | ControlInput, mach: Tensor) -> dict[str, Tensor]:
         """Total aerodynamic coefficients with rate damping, corrections and uncertainty multipliers.
 
         Parameters
         ----------
-        x : Tensor [B, 12] or its 12 columns [B], state.  u : Tensor [B, 4] or its columns, inputs.
+        x : Tensor [B, 12] or VehicleState, state.  u : Tensor [B, 4] or ControlInput, inputs.
         mach : Tensor [B].
 
         Returns
@@ -210,11 +208,10 @@ class WingedCone:
         """
         if isinstance(x, Tensor) or isinstance(u, Tensor):
             self._check(x=x, u=u, mach=mach)
-        x = columns(x)
-        alpha, beta, V, p, q, r = x[6], x[7], x[3], x[9], x[10], x[11]
-        a, m, (dl, dre, drud), _, _ = self._fit_arguments(alpha, mach, u)
+        x = named(VehicleState, x)
+        a, m, (dl, dre, drud), _, _ = self._fit_arguments(x.alpha, mach, u)
         corr = self.aero_corrections
-        g = _aero.aero_groups(a, m, beta, dl, dre, drud)
+        g = _aero.aero_groups(a, m, x.beta, dl, dre, drud)
         if corr.remove_deflection_offsets:
             zero = torch.zeros_like(a)
             offsets = _aero.control_increments(a, m, zero, zero, zero)
@@ -227,19 +224,19 @@ class WingedCone:
         k = self.multipliers
         out = {name: k[f"{name}_basic"] * g[f"{name}_basic"] + k[f"{name}_control"] * g[f"{name}_control"]
                for name in _COEFFS}
-        half_v = 0.5 / V
-        pb, qc, rb = p * self.span * half_v, q * self.chord * half_v, r * self.span * half_v
+        half_v = 0.5 / x.V
+        pb, qc, rb = x.p * self.span * half_v, x.q * self.chord * half_v, x.r * self.span * half_v
         out["Cl"] = out["Cl"] + k["Cl_damping"] * (damp["Clp"] * pb + damp["Clr"] * rb)
         out["Cm"] = out["Cm"] + k["Cm_damping"] * damp["Cmq"] * qc
         out["Cn"] = out["Cn"] + k["Cn_damping"] * (damp["Cnp"] * pb + damp["Cnr"] * rb)
         return out
 
-    def forces_moments(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> dict[str, Tensor]:
+    def forces_moments(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> dict[str, Tensor]:
         """Forces and moments about the c.g.
 
         Parameters
         ----------
-        x : Tensor [B, 12] or its 12 columns [B].  u : Tensor [B, 4] or its 4 columns [B].
+        x : Tensor [B, 12] or VehicleState.  u : Tensor [B, 4] or ControlInput.
 
         Returns
         -------
@@ -250,28 +247,28 @@ class WingedCone:
         """
         if isinstance(x, Tensor) or isinstance(u, Tensor):
             self._check(x=x, u=u)
-        x, u = columns(x), columns(u)
-        atm = atmosphere(x[0], check=False)
-        V, alpha = x[3], x[6]
+        x, u = named(VehicleState, x), named(ControlInput, u)
+        atm = atmosphere(x.h, check=False)
+        V, alpha = x.V, x.alpha
         qbar = 0.5 * atm["density"] * V * V
         mach = V / atm["speed_of_sound"]
         c = self.coefficients(x, u, mach)
         qs = qbar * self.s_ref
         lift, drag, side = qs * c["CL"], qs * c["CD"], qs * c["CY"]
-        thrust = qs * thrust_coefficient(u[3]) * self.multipliers["thrust"]
+        thrust = qs * thrust_coefficient(u.throttle) * self.multipliers["thrust"]
         roll = qs * self.span * c["Cl"]
         pitch = qs * self.chord * c["Cm"] + self.x_cg * (lift * torch.cos(alpha) + drag * torch.sin(alpha))
         yaw = qs * self.span * c["Cn"] + self.x_cg * side
         return {"L": lift, "D": drag, "C": side, "T": thrust, "l": roll, "m": pitch, "n": yaw,
                 "qbar": qbar, "mach": mach, "density": atm["density"], **c}
 
-    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]
+    def _fit_arguments(self, alpha: Tensor, mach: Tensor, u: Tensor | ControlInput
                        ) -> tuple[Tensor, Tensor, tuple[Tensor, ...], Tensor, tuple[Tensor, ...]]:
         """Fit arguments: alpha (deg), Mach, the deflections (left, right elevon, rudder; deg) [B] each, and the masks
         [B] of the alpha and of each deflection inside the clip range (all True unclipped)."""
-        u = columns(u)
+        u = named(ControlInput, u)
         a, m = alpha * RAD2DEG, mach
-        d = tuple(v * RAD2DEG for v in (*mix_elevons(u[0], u[1]), u[2]))
+        d = tuple(v * RAD2DEG for v in (*mix_elevons(u.delta_e, u.delta_a), u.delta_r))
         a_in = torch.ones_like(a, dtype=torch.bool)
         d_in = (a_in,) * 3
         if self.aero_corrections.clip:
@@ -282,9 +279,9 @@ class WingedCone:
             d = tuple(v.clamp(-dmax, dmax) for v in d)
         return a, m, d, a_in, d_in
 
-    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor | Sequence[Tensor]) -> tuple[Tensor, Tensor]:
+    def lift_coefficient(self, alpha: Tensor, mach: Tensor, u: Tensor | ControlInput) -> tuple[Tensor, Tensor]:
         """C_L and dC_L/dalpha (per rad) at angle of attack ``alpha`` [B] (rad), Mach [B] and deflections u [B, 4]
-        (or its columns).
+        (or a ControlInput).
 
         Includes the elevon lift at the given deflections, the corrections and the uncertainty multipliers;
         used by the flight-path inversion of the controller (Newton on alpha). Checked when u is a tensor.
@@ -304,13 +301,13 @@ class WingedCone:
         dcl = (k["CL_basic"] * basic_da + k["CL_control"] * ctrl_da) * RAD2DEG * a_in.to(a.dtype)
         return cl, dcl
 
-    def control_effectiveness(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+    def control_effectiveness(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> Tensor:
         """b2 = d[p_dot, q_dot, r_dot]/d[delta_e, delta_a, delta_r] [B, 3, 3] at state x [B, 12] and deflection u [B, 4]
-        (either also as its columns); the stacked :meth:`control_effectiveness_rows`."""
+        (either also named); the stacked :meth:`control_effectiveness_rows`."""
         self._check(x=x, u=u)
-        return stack_rows(self.control_effectiveness_rows(columns(x), columns(u)))
+        return stack_rows(self.control_effectiveness_rows(named(VehicleState, x), named(ControlInput, u)))
 
-    def control_effectiveness_rows(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]
+    def control_effectiveness_rows(self, x: Tensor | VehicleState, u: Tensor | ControlInput
                                    ) -> tuple[tuple[Tensor, ...], ...]:
         """b2 as its entries [B], row by row (rows p_dot, q_dot, r_dot; columns delta_e, delta_a, delta_r).
 
@@ -320,9 +317,9 @@ class WingedCone:
         """
         if isinstance(x, Tensor) or isinstance(u, Tensor):
             self._check(x=x, u=u)
-        x = columns(x)
-        atm = atmosphere(x[0], check=False)
-        V, alpha = x[3], x[6]
+        x = named(VehicleState, x)
+        atm = atmosphere(x.h, check=False)
+        V, alpha = x.V, x.alpha
         qs = 0.5 * atm["density"] * V * V * self.s_ref
         a, m, d, _, d_in = self._fit_arguments(alpha, V / atm["speed_of_sound"], u)
         der = _aero.control_derivative_columns(a, m, *d)  # per deg of L, R, rudder
@@ -340,38 +337,32 @@ class WingedCone:
         return roll, pitch, yaw
 
     # --- dynamics ---------------------------------------------------------------------------------
-    def derivatives(self, x: Tensor, u: Tensor) -> Tensor:
-        """Time derivative of the state, DESIGN.md s. 1.
+    def derivatives(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> Tensor | VehicleState:
+        """Time derivative of the state, DESIGN.md s. 1, in the form of ``x``.
 
         Parameters
         ----------
-        x : Tensor [B, 12], SI units and rad.  u : Tensor [B, 4], rad and phi.
+        x : Tensor [B, 12] or VehicleState, SI units and rad.  u : Tensor [B, 4] or ControlInput, rad and phi.
+        Checked when either is a tensor (the public boundary); named states are not (the closed loop's RK4 stages,
+        trim's iterations).
 
         Returns
         -------
-        Tensor [B, 12]: dx/dt (m/s, m/s^2, rad/s, rad/s^2).
+        dx/dt (m/s, m/s^2, rad/s, rad/s^2): Tensor [B, 12] for a tensor ``x``, else a VehicleState of rates [B].
         """
-        self._check(x=x, u=u)
-        return self._derivatives(x, u)
-
-    def _derivatives(self, x: Tensor, u: Tensor) -> Tensor:
-        """:meth:`derivatives` without the argument checks: the RK4 stages of :meth:`step` and trim's iterations."""
-        return torch.stack(self.derivative_columns(columns(x), columns(u)), dim=-1)
-
-    def derivative_columns(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> tuple[Tensor, ...]:
-        """:meth:`derivatives` as its 12 columns [B]; x, u as tensors or as their columns."""
         if isinstance(x, Tensor) or isinstance(u, Tensor):
             self._check(x=x, u=u)
-        x, u = columns(x), columns(u)
-        return self.derivatives_from_forces(x, self.forces_moments(x, u))
+        xs, us = named(VehicleState, x), named(ControlInput, u)
+        dx = self.derivatives_from_forces(xs, self.forces_moments(xs, us))
+        return in_form_of(dx, x)
 
-    def derivatives_from_forces(self, x: Tensor | Sequence[Tensor], fm: dict[str, Tensor]) -> tuple[Tensor, ...]:
-        """The 12 columns [B] of dx/dt from the state [B, 12] (or its columns) and the forces and moments of
+    def derivatives_from_forces(self, x: Tensor | VehicleState, fm: dict[str, Tensor]) -> VehicleState:
+        """dx/dt (a VehicleState of rates [B]) from the state [B, 12] (or VehicleState) and the forces and moments of
         :meth:`forces_moments`. x is checked when it is a tensor; ``fm`` is not."""
         if isinstance(x, Tensor):
             self._check(x=x)
-        x = columns(x)
-        V, gam, chi, alpha, beta, mu, p, q, r = x[3:]
+        x = named(VehicleState, x)
+        V, gam, chi, alpha, beta, mu, p, q, r = x.V, x.gamma, x.chi, x.alpha, x.beta, x.mu, x.p, x.q, x.r
         m, g = self.mass, self.gravity
         sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
         sg, cg, sm, cm = torch.sin(gam), torch.cos(gam), torch.sin(mu), torch.cos(mu)
@@ -396,26 +387,27 @@ class WingedCone:
         p_dot = ((self.iyy - self.izz) * q * r + roll) / self.ixx
         q_dot = ((self.izz - self.ixx) * p * r + pitch) / self.iyy
         r_dot = ((self.ixx - self.iyy) * p * q + yaw) / self.izz
-        return h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot, mu_dot, p_dot, q_dot, r_dot
+        return VehicleState(h_dot, xn_dot, xe_dot, v_dot, gam_dot, chi_dot, alpha_dot, beta_dot, mu_dot, p_dot, q_dot,
+                            r_dot)
 
     # --- validity of the fits ---------------------------------------------------------------------
-    def outside_fit_range(self, x: Tensor | Sequence[Tensor], u: Tensor | Sequence[Tensor]) -> Tensor:
+    def outside_fit_range(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> Tensor:
         """Bool [B]: alpha outside [-1, 12] deg, any surface beyond 20 deg, or Mach outside [4, 24]; x [B, 12] and
-        u [B, 4] as tensors or as their columns."""
+        u [B, 4] as tensors (checked) or named."""
         if isinstance(x, Tensor) or isinstance(u, Tensor):
             self._check(x=x, u=u)
-        x, u = columns(x), columns(u)
+        x, u = named(VehicleState, x), named(ControlInput, u)
         lo, hi = (math.radians(v) for v in _aero.ALPHA_RANGE_DEG)
         dmax = math.radians(_aero.DELTA_MAX_DEG)
-        mach = x[3] / atmosphere(x[0], check=False)["speed_of_sound"]
-        d_left, d_right = mix_elevons(u[0], u[1])
-        return ((x[6] < lo) | (x[6] > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
-                | (u[2].abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
+        mach = x.V / atmosphere(x.h, check=False)["speed_of_sound"]
+        d_left, d_right = mix_elevons(u.delta_e, u.delta_a)
+        return ((x.alpha < lo) | (x.alpha > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
+                | (u.delta_r.abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
 
     def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
         """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
         self._check(exact=True, x=x, u=u)
-        self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
+        self.count_exits(self.outside_fit_range(named(VehicleState, x), named(ControlInput, u)), warn)
 
     def count_exits(self, outside: Tensor, warn: bool = True) -> None:
         """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; warn the
@@ -438,5 +430,6 @@ class WingedCone:
         if not _checks.is_real(dt, lambda v: v > 0):
             raise ArgumentError("dt", _checks.describe(dt), "a positive finite number of seconds")
         with torch.inference_mode():
-            self.count_exits(self.outside_fit_range(columns(x), columns(u)), warn)
-            return rk4_step(self._derivatives, x, u, dt)
+            xs, us = named(VehicleState, x), named(ControlInput, u)
+            self.count_exits(self.outside_fit_range(xs, us), warn)
+            return stacked(rk4_step(self.derivatives, xs, us, dt))

@@ -14,6 +14,7 @@ from ..errors import ConfigError, TrimError
 from . import aero as _aero
 from .atmosphere import H_MAX, H_MIN, atmosphere
 from .dynamics import WingedCone, mix_elevons
+from .state import ControlInput, VehicleState, named, stacked
 
 __all__ = ["trim", "TrimResult", "turn_body_rates", "pitch_trim_elevon"]
 
@@ -65,6 +66,11 @@ def turn_body_rates(alpha: Tensor, beta: Tensor, gamma: Tensor, mu: Tensor, turn
     q = sb * w_wind[:, 0] + cb * w_wind[:, 1]
     r = sa * cb * w_wind[:, 0] - sa * sb * w_wind[:, 1] + ca * w_wind[:, 2]
     return torch.stack((p, q, r), dim=-1)
+
+
+def _rates(plant: WingedCone, x: Tensor, u: Tensor) -> Tensor:
+    """dx/dt [B, 12] at x [B, 12], u [B, 4], without the argument checks (a host synchronisation per iteration)."""
+    return stacked(plant.derivatives(named(VehicleState, x), named(ControlInput, u)))
 
 
 def _state(plant: WingedCone, z: Tensor, V: Tensor, h: float, gamma: float, beta: float, bank: float
@@ -143,7 +149,7 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
 
     def residual(zz: Tensor) -> Tensor:
         x, u = _state(work, zz, V, altitude, gamma, beta, bank)
-        dx = work._derivatives(x, u)
+        dx = _rates(work, x, u)
         return torch.stack((dx[:, 3], dx[:, 4], dx[:, 5] - zz[:, 5], dx[:, 9], dx[:, 10], dx[:, 11]), dim=-1)
 
     eye = torch.eye(6, dtype=torch.float64, device=dev)
@@ -163,7 +169,7 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
         if float(residual(z).abs().max()) < tol:
             break
     x, u = _state(work, z, V, altitude, gamma, beta, bank)
-    dx = work._derivatives(x, u)
+    dx = _rates(work, x, u)
     res = dx[:, [3, 4, 5, 6, 7, 8, 9, 10, 11]].clone()
     res[:, 2] -= z[:, 5]
     residuals = {name: res[:, i] for i, name in enumerate(RESIDUALS)}
@@ -236,7 +242,7 @@ def pitch_trim_elevon(plant: WingedCone, alpha: Tensor, mach: float = 15.0, alti
 
     def q_dot(d: Tensor) -> Tensor:
         u = torch.stack((d, torch.zeros_like(d), torch.zeros_like(d), torch.full_like(d, 0.3)), -1)
-        return rep._derivatives(x, u)[:, 10]
+        return _rates(rep, x, u)[:, 10]
 
     for _ in range(max_iter):
         f, df = torch.func.jvp(q_dot, (de,), (torch.ones_like(de),))
