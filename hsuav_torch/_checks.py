@@ -17,9 +17,10 @@ from torch import Tensor
 from .errors import ArgumentError, ConfigError
 
 __all__ = ["FLOAT_DTYPES", "describe", "is_real", "is_integer", "float_dtype", "device", "signal", "finite",
-           "batch", "real_tensor", "batch_parameter", "Parameter"]
+           "batch", "real_tensor", "batch_parameter", "Parameter", "seeds", "Seed"]
 
 Parameter = float | Tensor  # a number a run may vary: one value for every environment, or a tensor [B] of values
+Seed = int | Sequence[int]  # one seed for every environment, or one per environment (a grid over seeds)
 
 FLOAT_DTYPES = (torch.float32, torch.float64)
 
@@ -152,3 +153,17 @@ def batch_parameter(key: str, value: object, batch_size: int, dtype: torch.dtype
     if not is_real(value, valid):
         raise ConfigError(key, value, expected)
     return torch.full((batch_size,), float(value), dtype=dtype, device=device)
+
+
+def seeds(key: str, seed: object, batch_size: int, high: int = 2**63) -> int | list[int]:
+    """``seed`` checked: an integer in [0, high) for every environment, or a sequence (or int64 tensor) of B of them,
+    one per environment, returned as a list. Raises :class:`ConfigError` naming ``key``."""
+    if is_integer(seed, 0, high):
+        return int(seed)
+    values = seed.tolist() if isinstance(seed, Tensor) else seed
+    if isinstance(values, Sequence) and not isinstance(values, (str, bytes)) and len(values) == batch_size \
+            and all(is_integer(v, 0, high) for v in values):
+        return [int(v) for v in values]
+    bound = f"2**{high.bit_length() - 1}" if high & (high - 1) == 0 else str(high)
+    raise ConfigError(key, seed if is_integer(seed, -2**63) else describe(seed),
+                      f"an integer in [0, {bound}), or {batch_size} of them (one per environment)")

@@ -20,7 +20,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-__all__ = ["hash32", "uniform", "normal", "environment_indices"]
+__all__ = ["hash32", "uniform", "normal", "environment_indices", "seed_key"]
 
 _M32 = 0xFFFFFFFF
 _M16 = 0xFFFF
@@ -32,6 +32,11 @@ def environment_indices(batch_size: int, env_ids: Sequence[int] | None = None) -
     if env_ids is None:
         return torch.arange(batch_size, dtype=torch.int64)
     return torch.as_tensor(list(env_ids), dtype=torch.int64)
+
+
+def seed_key(seed: int | Sequence[int]) -> int | Tensor:
+    """A seed as a key of :func:`hash32`: an int, or an int64 tensor [B] of one seed per environment."""
+    return int(seed) if isinstance(seed, int) else torch.as_tensor(list(seed), dtype=torch.int64)
 
 
 def _mul32(x: Tensor, c: int) -> Tensor:

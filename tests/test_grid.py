@@ -49,7 +49,24 @@ def test_grid_points_equal_separate_runs_with_the_same_seed() -> None:
     assert len({round(float(r.metrics["alpha_rms_deg"].mean()), 12) for r in alone}) == 4
 
 
+def test_a_grid_over_seeds_equals_separate_runs_of_each_seed() -> None:
+    """Each point's own uncertainty draws, sensor noise and MLP initial weights (V_init) come from its seed."""
+    cfg = _cfg({"seed": [0, 7], "controller.k3": [10.0, 13.0]})
+    batched = H.simulate(cfg)
+    grid = parameter_grid(cfg)
+    assert [p["seed"] for p in grid.points] == [0, 0, 7, 7] and grid.overrides(2) == ["seed=7", "controller.k3=10"]
+    for g, p in enumerate(grid.points):
+        run = H.simulate(point_config(cfg, p))
+        rows = slice(g * B, (g + 1) * B)
+        for name, v in run.metrics.items():
+            torch.testing.assert_close(batched.metrics[name][rows], v, rtol=1e-12, atol=0, equal_nan=True, msg=name)
+        torch.testing.assert_close(batched.signals["V3_env0"][:, g], run.signals["V3_env0"][:, 0], rtol=1e-12, atol=0)
+    # seeds 0 and 7 fly different vehicles at the same k3
+    assert not torch.equal(batched.metrics["alpha_rms_deg"][:B], batched.metrics["alpha_rms_deg"][2 * B:3 * B])
+
+
 @pytest.mark.parametrize("grid, key, expected", [
+    ({"seed": [0, 1.5]}, "grid.seed", "integers in"),
     ({"controller.k9": [1.0]}, "grid.controller.k9", "a per-environment parameter"),
     ({"controller.dt": [0.001]}, "grid.controller.dt", "a per-environment parameter"),
     ({"approximator.loop3.gamma_v": [1.0, 2.0]}, "grid.approximator.loop3.gamma_v", "approximator RBF \\(kind 'rbf'"),

@@ -31,12 +31,14 @@ class MLP(Approximator):
     activation : ``"sigmoid"`` (S = 1/(1 + e^-x), S' = S (1 - S)) or ``"tanh"``.
     gamma_v, sigma_v : gain and leakage of V (float or Tensor [B]).
     init_scale : float, V starts uniform in [-init_scale, init_scale] (drawn from ``seed``, the same
-        for every environment); W starts at zero, so N = 0 at t = 0.
-    seed : int.  Others as :class:`Approximator`.
+        for every environment of a seed); W starts at zero, so N = 0 at t = 0.
+    seed : int, or B ints (one per environment, e.g. a grid over seeds; ``V_init`` is then [B, n_in + 1, n_h]).
+    Others as :class:`Approximator`.
     """
 
     def __init__(self, n_in: int, n_out: int, batch_size: int, hidden: int = 8, activation: str = "sigmoid",
-                 gamma_v: Parameter = 1.0, sigma_v: Parameter = 0.01, init_scale: float = 0.5, seed: int = 0,
+                 gamma_v: Parameter = 1.0, sigma_v: Parameter = 0.01, init_scale: float = 0.5,
+                 seed: _checks.Seed = 0,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
         if activation not in ACTIVATIONS:
@@ -45,16 +47,22 @@ class MLP(Approximator):
             raise ConfigError("approximator.hidden", hidden, "an integer >= 1")
         if not _checks.is_real(init_scale, lambda g: g >= 0):
             raise ConfigError("approximator.init_scale", init_scale, "a finite number >= 0")
-        if not _checks.is_integer(seed, 0, 2**64):
-            raise ConfigError("approximator.seed", seed, "an integer in [0, 2**64)")
+        seed = _checks.seeds("approximator.seed", seed, batch_size, 2**64)
         self.activation = activation
         self._parameters_as_buffers(positive={"gamma_v": gamma_v}, non_negative={"sigma_v": sigma_v})
-        g = torch.Generator().manual_seed(int(seed))
-        v0 = (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
+        def draw(s: int) -> Tensor:
+            g = torch.Generator().manual_seed(s)
+            return (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
+
+        if isinstance(seed, int):
+            v0 = draw(seed)
+        else:
+            per_seed = {s: draw(s) for s in dict.fromkeys(seed)}
+            v0 = torch.stack([per_seed[s] for s in seed])
         self.register_buffer("V_init", v0.to(device=device, dtype=dtype))
         # Large batches: stored batch-last ([n_in + 1, n_h, B] and [n_h, n_out, B] in memory) behind the [B, ...]
         # shapes, each weight entry a contiguous [B] column for the compiled laws below.
-        self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1)))
+        self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1).clone()))
         self.register_buffer("W", batch_last(torch.zeros(batch_size, hidden, n_out, dtype=dtype, device=device)))
 
     @classmethod

@@ -84,18 +84,19 @@ def build(cfg: ExperimentConfig):
     grid = parameter_grid(cfg)
     B = batch_size(cfg)
     ids = list(env_ids(cfg)) if cfg.sim.env_ids or grid is not None else None  # None: 0 .. B - 1
+    seed = cfg.seed if grid is None else grid.seeds(cfg.seed)  # one per environment with a grid over seeds
     vehicle = WingedCone(cfg.vehicle.preset, B,
                          UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution,
-                                         {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), cfg.seed,
+                                         {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), seed,
                          cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
     act = ActuatorParams(**vars(cfg.actuator))
-    faults = Faults(cfg.faults, B, dtype, vehicle.device, cfg.seed, ids)
+    faults = Faults(cfg.faults, B, dtype, vehicle.device, seed, ids)
     plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
-    values = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys}
-    approximators = build_approximators(loops, B, cfg.seed, dtype, vehicle.device,
+    values = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys if k != "seed"}
+    approximators = build_approximators(loops, B, seed, dtype, vehicle.device,
                                         {k: v for k, v in values.items() if k.startswith("approximator.")})
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
                                           math.radians(act.max_deflection_deg), approximators, scenario.mode,

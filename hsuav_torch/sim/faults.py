@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from ..config import FaultConfig
-from ..counter_rng import environment_indices, normal
+from ..counter_rng import environment_indices, normal, seed_key
 from ..vehicle.state import STATE_NAMES, VehicleState, named, stacked
 
 __all__ = ["Faults", "SURFACES", "SENSOR_CHANNELS"]
@@ -34,7 +34,8 @@ class Faults:
 
     ``env_ids`` are the environments' indices (default 0 .. B - 1), which ``FaultConfig.envs`` refer to."""
 
-    def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device, seed: int,
+    def __init__(self, cfg: FaultConfig, batch_size: int, dtype: torch.dtype, device: torch.device,
+                 seed: int | Sequence[int],
                  env_ids: Sequence[int] | None = None) -> None:
         self.cfg = cfg
         ids = environment_indices(batch_size, env_ids)
@@ -57,7 +58,9 @@ class Faults:
         sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         self.noise_std, self.sensor_bias = m * noise, m * sbias
         self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
-        self.noise_keys = (int(seed), ids.to(device).unsqueeze(-1), _NOISE_STREAM,
+        key = seed_key(seed)
+        key = key.to(device).unsqueeze(-1) if isinstance(key, Tensor) else key  # [B, 1] against the channels
+        self.noise_keys = (key, ids.to(device).unsqueeze(-1), _NOISE_STREAM,
                            torch.arange(len(STATE_NAMES), device=device))
         self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
         self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)

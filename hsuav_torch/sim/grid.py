@@ -29,11 +29,12 @@ __all__ = ["ParameterGrid", "parameter_grid", "grid_keys", "flatten_grid", "poin
 
 
 def grid_keys() -> list[str]:
-    """Every key a grid may vary: ``controller.<name>`` and ``approximator.<loop>.<name>``."""
+    """Every key a grid may vary: ``seed`` (each point's own uncertainty draws, sensor noise and MLP initial
+    weights), ``controller.<name>`` and ``approximator.<loop>.<name>``."""
     from ..approximators import APPROXIMATOR_PARAMETERS
     from ..control.dsc import CONTROLLER_PARAMETERS, LOOP_OUTPUTS
 
-    return ([f"controller.{k}" for k in CONTROLLER_PARAMETERS]
+    return (["seed"] + [f"controller.{k}" for k in CONTROLLER_PARAMETERS]
             + [f"approximator.{loop}.{k}" for loop in LOOP_OUTPUTS for k in APPROXIMATOR_PARAMETERS])
 
 
@@ -62,7 +63,7 @@ class ParameterGrid:
     """
 
     keys: tuple[str, ...]
-    points: tuple[dict[str, float], ...]
+    points: tuple[dict[str, float | int], ...]
     batch_size: int
 
     @property
@@ -80,6 +81,12 @@ class ParameterGrid:
         per_point = torch.tensor([p[key] for p in self.points], dtype=dtype, device=device)
         return per_point.repeat_interleave(self.batch_size)
 
+    def seeds(self, seed: int) -> int | list[int]:
+        """The seed of every batch position when the grid varies ``seed`` (a list [G B]), else ``seed`` itself."""
+        if "seed" not in self.keys:
+            return seed
+        return [int(p["seed"]) for p in self.points for _ in range(self.batch_size)]
+
     def environment_ids(self, env_ids: Sequence[int]) -> list[int]:
         """The environment index of every batch position: the run's ``env_ids`` (B of them) repeated per point."""
         return [int(i) for _ in self.points for i in env_ids]
@@ -90,7 +97,7 @@ class ParameterGrid:
 
     def overrides(self, g: int) -> list[str]:
         """The Hydra overrides that fly point ``g`` as a run of its own: ``["controller.k2=8", ...]``."""
-        return [f"{k}={self.points[g][k]:g}" for k in self.keys]
+        return [f"{k}={_text(self.points[g][k])}" for k in self.keys]
 
     def rows(self, n_rows: int, g: int) -> slice:
         """The rows of point ``g`` in a per-environment tensor [G B, ...] (``n_rows`` = G B) or in a per-point one
@@ -104,8 +111,13 @@ class ParameterGrid:
 
     def label(self, g: int) -> str:
         """A short name of point ``g`` for directories and titles: ``k2=8,loop3.gamma_w=3``."""
-        return ",".join(f"{k.removeprefix('controller.').removeprefix('approximator.')}={self.points[g][k]:g}"
+        return ",".join(f"{k.removeprefix('controller.').removeprefix('approximator.')}={_text(self.points[g][k])}"
                         for k in self.keys)
+
+
+def _text(v: float | int) -> str:
+    """A grid value as an override writes it: an int (a seed) in full, a float in its shortest form."""
+    return str(v) if isinstance(v, int) else f"{v:g}"
 
 
 def parameter_grid(cfg) -> ParameterGrid | None:
@@ -139,8 +151,11 @@ def parameter_grid(cfg) -> ParameterGrid | None:
             raise ConfigError(f"grid.{key}", values, "a non-empty list of numbers, e.g. [8, 11, 14]")
         if len(set(values)) != len(values):
             raise ConfigError(f"grid.{key}", values, "distinct values (a repeated point would be flown twice)")
+        if key == "seed" and not all(isinstance(v, numbers.Integral) and 0 <= v < 2**63 for v in values):
+            raise ConfigError("grid.seed", values, "integers in [0, 2**63)")
     keys = tuple(flat)
-    points = tuple(dict(zip(keys, map(float, combo))) for combo in itertools.product(*(list(flat[k]) for k in keys)))
+    typed = [[int(v) if k == "seed" else float(v) for v in flat[k]] for k in keys]
+    points = tuple(dict(zip(keys, combo)) for combo in itertools.product(*typed))
     return ParameterGrid(keys, points, cfg.sim.batch_size)
 
 

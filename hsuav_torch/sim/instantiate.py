@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import asdict
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import torch
 from hydra.errors import InstantiationException
@@ -77,19 +77,25 @@ def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "a
     return cls, kw
 
 
-def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size: int, seed: int, dtype: torch.dtype,
+def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size: int, seed: int | Sequence[int],
+                        dtype: torch.dtype,
                         device: torch.device, parameters: Mapping[str, Tensor] | None = None) -> dict[str, Approximator]:
     """One approximator per loop (loop1, loop2, loop3), instantiated by Hydra from its config.
 
     ``parameters``: per-environment values [B] keyed ``approximator.<loop>.<name>`` (a key of
     :data:`APPROXIMATOR_PARAMETERS` that the loop's class takes), e.g. a grid's points. Loop i's ``seed`` is
-    ``seed + i`` (i = 0, 1, 2)."""
+    ``seed + i`` (i = 0, 1, 2); ``seed`` may be one per environment (a grid over seeds), passed to the class as an
+    int64 tensor [B]."""
     parameters = dict(parameters or {})
     out = {}
     for i, (loop, n_out) in enumerate(LOOP_OUTPUTS.items()):
         cfg, prefix = loops[loop], f"approximator.{loop}"
-        cls, kw = approximator_arguments(cfg, seed + i, prefix)
+        per_env = not isinstance(seed, int)
+        cls, kw = approximator_arguments(cfg, 0 if per_env else seed + i, prefix)
         tensors = {}
+        if per_env and "seed" in kw:
+            kw.pop("seed")
+            tensors["seed"] = torch.as_tensor([s + i for s in seed], dtype=torch.int64)
         for key, value in parameters.items():
             if key.startswith(prefix + "."):
                 name = key[len(prefix) + 1:]

@@ -94,7 +94,7 @@ class WingedCone:
         Number of environments B.
     uncertainty : UncertaintySpec, dict or None
         Relative parameter uncertainty, drawn per environment from ``seed``.
-    seed : int
+    seed : int, or a sequence of B ints (one per environment, e.g. a grid over seeds)
         With an environment's index, the only input of its draws (:func:`.uncertainty.sample_multipliers`).
     env_ids : sequence of B ints, optional
         The environments' indices (default 0 .. B - 1): ``env_ids=[24]`` is environment 24 of any batch.
@@ -128,7 +128,7 @@ class WingedCone:
     n_input = 4
 
     def __init__(self, vehicle: str | VehicleParams = "light", batch_size: int = 1,
-                 uncertainty: UncertaintySpec | dict | None = None, seed: int = 0,
+                 uncertainty: UncertaintySpec | dict | None = None, seed: _checks.Seed = 0,
                  aero_corrections: bool | AeroCorrections = True, gravity: float = G0,
                  device: torch.device | str | None = None, dtype: torch.dtype = torch.float64,
                  env_ids: Sequence[int] | None = None) -> None:
@@ -139,15 +139,14 @@ class WingedCone:
             raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
         if not (uncertainty is None or isinstance(uncertainty, (UncertaintySpec, dict))):
             raise ConfigError("uncertainty", uncertainty, "an UncertaintySpec, a dict of relative ranges or None")
-        if not _checks.is_integer(seed, 0, 2**63):
-            raise ConfigError("seed", seed, "an integer in [0, 2**63)")
+        seed = _checks.seeds("seed", seed, batch_size if _checks.is_integer(batch_size, 1) else 1)
         if not isinstance(aero_corrections, (bool, AeroCorrections)):
             raise ConfigError("aero_corrections", aero_corrections, "a bool or an AeroCorrections")
         if not _checks.is_real(gravity, lambda g: g > 0):
             raise ConfigError("gravity", gravity, "a positive finite number (m/s^2)")
         if isinstance(uncertainty, dict):
             uncertainty = UncertaintySpec(ranges=dict(uncertainty))
-        self.batch_size, self.seed, self.uncertainty = int(batch_size), int(seed), uncertainty
+        self.batch_size, self.seed, self.uncertainty = int(batch_size), seed, uncertainty
         if isinstance(aero_corrections, bool):
             aero_corrections = AeroCorrections() if aero_corrections else AeroCorrections(False, False, False)
         self.aero_corrections, self.gravity = aero_corrections, float(gravity)
@@ -167,7 +166,8 @@ class WingedCone:
     # --- construction helpers -------------------------------------------------------------------
     def nominal(self, batch_size: int | None = None) -> "WingedCone":
         """The same vehicle with every multiplier 1: the model the controller knows."""
-        return WingedCone(self.vehicle, self.batch_size if batch_size is None else batch_size, None, self.seed,
+        seed = self.seed if isinstance(self.seed, int) else 0  # no uncertainty: no draw reads it
+        return WingedCone(self.vehicle, self.batch_size if batch_size is None else batch_size, None, seed,
                           self.aero_corrections, self.gravity, self.device, self.dtype)
 
     def select(self, index: int | slice | Tensor) -> "WingedCone":

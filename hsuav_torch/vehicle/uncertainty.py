@@ -19,7 +19,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from ..counter_rng import environment_indices, normal, uniform
+from ..counter_rng import environment_indices, normal, seed_key, uniform
 from ..errors import ConfigError
 
 __all__ = ["AERO_GROUPS", "PHYSICAL_PARAMS", "UNCERTAIN_NAMES", "ALIASES", "UncertaintySpec", "sample_multipliers"]
@@ -99,7 +99,7 @@ class UncertaintySpec:
         return out
 
 
-def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
+def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int | Sequence[int],
                        device: torch.device | str | None = None, dtype: torch.dtype = torch.float64,
                        env_ids: Sequence[int] | None = None) -> dict[str, Tensor]:
     """Draw one multiplier per environment for every name of :data:`UNCERTAIN_NAMES`.
@@ -108,7 +108,8 @@ def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
     ----------
     spec : UncertaintySpec or None (None: every multiplier is 1)
     batch_size : int, B >= 1
-    seed : int in [0, 2**63), with the environment index and the parameter name the only inputs of a draw.
+    seed : int in [0, 2**63) (or B of them, one per environment), with the environment index and the parameter name
+        the only inputs of a draw.
     env_ids : the B environment indices (default 0 .. B - 1). ``overrides`` are keyed by environment index; with
         explicit ``env_ids`` the overrides of the other environments of the set are left out (a rerun of one
         environment keeps the set's overrides), without them an index >= B is an error.
@@ -125,13 +126,14 @@ def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int,
     if ids.shape != (batch_size,):
         raise ConfigError("sim.env_ids", ids.tolist(), f"{batch_size} environment indices, one per environment")
     ranges = spec.expanded() if spec is not None else dict.fromkeys(UNCERTAIN_NAMES, 0.0)
+    key = seed_key(seed)
     out = {}
     for name in UNCERTAIN_NAMES:
         stream = zlib.crc32(name.encode())  # a stable key per name: adding a name changes no other draw
         if spec is not None and spec.distribution == "normal":
-            xi = normal(int(seed), ids, stream).clamp(-3.0, 3.0)
+            xi = normal(key, ids, stream).clamp(-3.0, 3.0)
         else:
-            xi = 2.0 * uniform(int(seed), ids, stream) - 1.0
+            xi = 2.0 * uniform(key, ids, stream) - 1.0
         out[name] = (1.0 + ranges[name] * xi).to(device=device, dtype=dtype)
     position = {int(e): i for i, e in enumerate(ids.tolist())}
     for env, values in (spec.overrides.items() if spec is not None else ()):
