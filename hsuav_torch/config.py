@@ -240,7 +240,7 @@ def validate(cfg: ExperimentConfig) -> None:
     from .approximators.mlp import ACTIVATIONS
     from .control.dsc import FEATURES
     from .sim.instantiate import approximator_arguments
-    from .sim.integrators import INTEGRATORS
+    from .integrators import INTEGRATORS
     from .sim.scenarios import SCENARIOS, validate_params
 
     def walk(prefix: str, obj: Any) -> None:

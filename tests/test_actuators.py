@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import hsuav_torch as H
-from hsuav_torch.sim.integrators import rk4_step
+from hsuav_torch.integrators import rk4_step
 from hsuav_torch.vehicle.actuators import Actuators
 
 

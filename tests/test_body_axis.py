@@ -7,7 +7,7 @@ import math
 import torch
 
 import hsuav_torch as H
-from hsuav_torch.sim.integrators import rk4_step
+from hsuav_torch.integrators import rk4_step
 
 from reference_body_axis import body_derivatives, body_to_wind, wind_to_body
 from test_dynamics import _random_states

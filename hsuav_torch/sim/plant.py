@@ -11,7 +11,7 @@ from ..vehicle.actuators import ActuatorParams, Actuators
 from ..vehicle.dynamics import WingedCone, unmix_elevons
 from ..vehicle.state import ActuatorState, ControlInput, VehicleState, named
 from .faults import Faults
-from .integrators import get_integrator
+from ..integrators import get_integrator
 
 __all__ = ["ActuatedPlant", "PlantState"]
 

@@ -11,8 +11,9 @@ import torch
 from torch import Tensor
 
 from .. import _checks
-from ..errors import ArgumentError, ConfigError
 from ..columns import stack_rows
+from ..errors import ArgumentError, ConfigError
+from ..integrators import rk4_step
 from . import aero as _aero
 from .atmosphere import G0, atmosphere
 from .presets import PRESETS, VehicleParams, get_preset
@@ -424,8 +425,6 @@ class WingedCone:
     def step(self, x: Tensor, u: Tensor, dt: float, warn: bool = True) -> Tensor:
         """One fixed RK4 step of length ``dt`` (s, a positive finite number) with ``u`` held (zero-order hold); x, u:
         tensors [B, 12], [B, 4] (or batch 1)."""
-        from ..sim.integrators import rk4_step
-
         self._check(exact=True, sequence_ok=False, x=x, u=u)
         if not _checks.is_real(dt, lambda v: v > 0):
             raise ArgumentError("dt", _checks.describe(dt), "a positive finite number of seconds")

@@ -14,7 +14,7 @@ from typing import Callable, TypeVar
 import torch
 from torch.utils import _pytree as pytree
 
-from ..errors import ConfigError
+from .errors import ConfigError
 
 __all__ = ["rk4_step", "euler_step", "INTEGRATORS", "get_integrator"]
 
