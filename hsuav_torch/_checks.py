@@ -133,13 +133,15 @@ def real_tensor(name: str, value: object, expected: str, dtype: torch.dtype | No
 
 
 def batch_parameter(key: str, value: object, batch_size: int, dtype: torch.dtype, device: torch.device,
-                    valid: Callable[[float], bool], expected: str) -> Tensor:
+                    zero_ok: bool = False) -> Tensor:
     """A number a run may vary, as a tensor [B] on ``device`` with ``dtype``: ``value`` is a real number (every
     environment) or a tensor of shape [] or [B] (one value per environment, e.g. the points of a parameter grid).
 
     Parameters live in tensors, not Python floats, so that a compiled controller period reads them as inputs and one
     graph serves every value. Raises :class:`ConfigError` naming ``key`` (and the first offending environment) when
-    a value is not finite or ``valid`` fails for it; ``expected`` says what is allowed."""
+    a value is not finite, or not > 0 (>= 0 where ``zero_ok``)."""
+    valid = (lambda g: g >= 0) if zero_ok else (lambda g: g > 0)
+    expected = "a finite number >= 0" if zero_ok else "a positive finite number"
     if isinstance(value, Tensor):
         if value.dim() > 1 or value.dim() == 1 and value.shape[0] not in (1, batch_size) or not (
                 value.dtype.is_floating_point or value.dtype in (torch.int32, torch.int64)):

@@ -19,6 +19,7 @@ exists in no run.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import difflib
 import json
@@ -116,7 +117,7 @@ def _grid_points(job: Path, overrides: dict[str, str], metrics: dict) -> list[di
     runs = []
     for point in grid["points"]:
         values = point.get("values") or {}
-        config = json.loads(json.dumps(metrics.get("config") or {}))
+        config = copy.deepcopy(metrics.get("config") or {})
         for key, value in values.items():
             node = config
             *path, name = key.split(".")

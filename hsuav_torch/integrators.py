@@ -22,29 +22,26 @@ S = TypeVar("S")
 Derivative = Callable[[S, object], S]
 
 
-def _leaves(state: object) -> list:
-    return pytree.tree_leaves(state)
-
-
-def _like(state: S, leaves: list) -> S:
-    return pytree.tree_unflatten(leaves, pytree.tree_structure(state))
-
-
 def rk4_step(f: Derivative, x: S, u: object, dt: float) -> S:
     """Classical fourth-order Runge-Kutta step. x: a state [B, n] (or named); u: the inputs, held; dt: s.
     Returns x(t + dt), with x's structure."""
-    xl = _leaves(x)
-    k1 = _leaves(f(x, u))
-    k2 = _leaves(f(_like(x, torch._foreach_add(xl, k1, alpha=0.5 * dt)), u))
-    k3 = _leaves(f(_like(x, torch._foreach_add(xl, k2, alpha=0.5 * dt)), u))
-    k4 = _leaves(f(_like(x, torch._foreach_add(xl, k3, alpha=dt)), u))
+    xl, spec = pytree.tree_flatten(x)
+
+    def stage(k: list, a: float) -> list:  # the leaves of f(x + a k, u)
+        return pytree.tree_leaves(f(pytree.tree_unflatten(torch._foreach_add(xl, k, alpha=a), spec), u))
+
+    k1 = pytree.tree_leaves(f(x, u))
+    k2 = stage(k1, 0.5 * dt)
+    k3 = stage(k2, 0.5 * dt)
+    k4 = stage(k3, dt)
     incr = torch._foreach_add(torch._foreach_add(k1, torch._foreach_add(k2, k3), alpha=2.0), k4)
-    return _like(x, torch._foreach_add(xl, incr, alpha=dt / 6.0))  # x + dt/6 (k1 + 2 (k2 + k3) + k4)
+    return pytree.tree_unflatten(torch._foreach_add(xl, incr, alpha=dt / 6.0), spec)  # x + dt/6 (k1 + 2 (k2 + k3) + k4)
 
 
 def euler_step(f: Derivative, x: S, u: object, dt: float) -> S:
     """Explicit Euler step (for integrator ablations). x: a state [B, n] (or named); u: held; dt: s."""
-    return _like(x, torch._foreach_add(_leaves(x), _leaves(f(x, u)), alpha=dt))
+    xl, spec = pytree.tree_flatten(x)
+    return pytree.tree_unflatten(torch._foreach_add(xl, pytree.tree_leaves(f(x, u)), alpha=dt), spec)
 
 
 INTEGRATORS: dict[str, Callable[[Derivative, S, object, float], S]] = {

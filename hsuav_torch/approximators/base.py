@@ -58,18 +58,15 @@ class Approximator(nn.Module):
             raise ConfigError("approximator.modification", modification, f"one of {list(MODIFICATIONS)}")
         self.n_in, self.n_out, self.batch_size = n_in, n_out, batch_size
         self.modification, self.normalize, self.use_robust = modification, bool(normalize), bool(robust)
-        self._parameters_as_buffers(positive={"gamma_w": gamma_w, "eta": eta}, non_negative={"sigma_w": sigma_w, "c0": c0})
+        self._parameters_as_buffers(gamma_w=gamma_w, eta=eta, sigma_w=sigma_w, c0=c0)
 
-    def _parameters_as_buffers(self, positive: dict[str, Parameter] | None = None,
-                               non_negative: dict[str, Parameter] | None = None) -> None:
-        """Register the gains and leakages by name as buffers [B] (a number: every environment; a tensor [B]: one per
-        environment), checked: ``positive`` ones > 0, ``non_negative`` ones >= 0. As tensors, a compiled period reads
-        them as inputs, so one graph serves every value."""
-        for table, valid, expected in ((positive or {}, lambda g: g > 0, "a positive finite number"),
-                                       (non_negative or {}, lambda g: g >= 0, "a finite number >= 0")):
-            for key, v in table.items():
-                self.register_buffer(key, _checks.batch_parameter(f"approximator.{key}", v, self.batch_size,
-                                                                  self.dtype, self.device, valid, expected))
+    def _parameters_as_buffers(self, **values: Parameter) -> None:
+        """Register gains and leakages (names of :data:`APPROXIMATOR_PARAMETERS`) as buffers [B] (a number: every
+        environment; a tensor [B]: one per environment), checked as the table says (> 0, or >= 0). As tensors, a
+        compiled period reads them as inputs, so one graph serves every value."""
+        for key, v in values.items():
+            self.register_buffer(key, _checks.batch_parameter(f"approximator.{key}", v, self.batch_size, self.dtype,
+                                                              self.device, APPROXIMATOR_PARAMETERS[key]))
 
     # --- the contract -----------------------------------------------------------------------------
     def forward(self, X: Tensor) -> Tensor:  # pragma: no cover - abstract

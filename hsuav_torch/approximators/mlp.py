@@ -49,7 +49,8 @@ class MLP(Approximator):
             raise ConfigError("approximator.init_scale", init_scale, "a finite number >= 0")
         seed = _checks.seeds("approximator.seed", seed, batch_size, 2**64)
         self.activation = activation
-        self._parameters_as_buffers(positive={"gamma_v": gamma_v}, non_negative={"sigma_v": sigma_v})
+        self._parameters_as_buffers(gamma_v=gamma_v, sigma_v=sigma_v)
+
         def draw(s: int) -> Tensor:
             g = torch.Generator().manual_seed(s)
             return (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
@@ -62,7 +63,7 @@ class MLP(Approximator):
         self.register_buffer("V_init", v0.to(device=device, dtype=dtype))
         # Large batches: stored batch-last ([n_in + 1, n_h, B] and [n_h, n_out, B] in memory) behind the [B, ...]
         # shapes, each weight entry a contiguous [B] column for the compiled laws below.
-        self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1).clone()))
+        self.register_buffer("V", batch_last(self.V_init.expand(batch_size, -1, -1)))
         self.register_buffer("W", batch_last(torch.zeros(batch_size, hidden, n_out, dtype=dtype, device=device)))
 
     @classmethod

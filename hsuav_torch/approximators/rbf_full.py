@@ -45,8 +45,7 @@ class FullyTunedRBF(Approximator):
         for key, v in (("width", width), ("min_width", min_width)):
             if not _checks.is_real(v, lambda g: g > 0):
                 raise ConfigError(f"approximator.{key}", v, "a positive finite number")
-        self._parameters_as_buffers(positive={"gamma_c": gamma_c, "gamma_s": gamma_s},
-                                    non_negative={"sigma_c": sigma_c, "sigma_s": sigma_s})
+        self._parameters_as_buffers(gamma_c=gamma_c, gamma_s=gamma_s, sigma_c=sigma_c, sigma_s=sigma_s)
         self.min_width = float(min_width)
         c = grid_centres(n_in, centres_per_dim).to(device=device, dtype=dtype)
         n_c = c.shape[0]

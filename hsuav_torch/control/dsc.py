@@ -8,10 +8,9 @@ throttle through the nominal thrust and drag. The nominal model is the plant wit
 parameters and every approximator adapts per environment.
 
 The state and the inputs are named (:mod:`hsuav_torch.vehicle.state`), other vectors are computed as their columns
-[B] and small matrices as their
-entries row by row (:func:`hsuav_torch.columns.rows`): every operation of the step is then elementwise over the
-batch, which a compiled period fuses into few loops over B. Tensors [B, n] are formed only where an approximator
-reads them and for the telemetry.
+[B] and small matrices as their entries row by row (:func:`hsuav_torch.columns.rows`): every operation of the step
+is then elementwise over the batch, which a compiled period fuses into few loops over B. Tensors [B, n] are formed
+only where an approximator reads them and for the telemetry.
 """
 
 from __future__ import annotations
@@ -35,8 +34,9 @@ from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_matrix", "b1_inverse", "b1_rows", "b1_inverse_rows",
-           "matvec", "transpose", "solve3", "solve3_columns", "throttle_for_thrust_coefficient"]
+__all__ = ["DynamicSurfaceController", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_matrix", "b1_inverse",
+           "b1_rows", "b1_inverse_rows", "matvec", "transpose", "solve3", "solve3_columns",
+           "throttle_for_thrust_coefficient"]
 
 Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
 Rows = tuple[Columns, ...]  # a matrix [B, n, k] as its entries [B], row by row
@@ -170,9 +170,7 @@ class DynamicSurfaceController(nn.Module):
                                   f"a per-environment controller parameter, one of {sorted(CONTROLLER_PARAMETERS)}")
         for name, zero_ok in CONTROLLER_PARAMETERS.items():
             value = parameters.get(name, getattr(cfg, name))
-            self.register_buffer(name, _checks.batch_parameter(
-                f"controller.{name}", value, B, dt, dev, (lambda g: g >= 0) if zero_ok else (lambda g: g > 0),
-                "a finite number >= 0" if zero_ok else "a positive finite number"))
+            self.register_buffer(name, _checks.batch_parameter(f"controller.{name}", value, B, dt, dev, zero_ok))
         self.loop_cfg = loops
         if set(approximators) != set(LOOP_OUTPUTS):
             raise ValueError(f"approximators for {sorted(approximators)}: expected one per loop {list(LOOP_OUTPUTS)}")

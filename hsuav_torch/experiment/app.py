@@ -160,17 +160,16 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
                    overrides=list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else [])
-    if grid is None:
-        parts = [(None, cfg, result, summary, out_dir / "figures")]
-    else:
-        parts = [(g, point_config(cfg, grid.points[g]), point_result(result, grid, g), None,
-                  out_dir / "figures" / grid.label(g)) for g in range(grid.size)]
-        points = []
-        for i, (g, _, res, _, _) in enumerate(parts):
-            points.append({"index": g, "label": grid.label(g), "values": grid.points[g],
-                           "overrides": grid.overrides(g), **summarize(res, grid.batch_size)})
-            parts[i] = (*parts[i][:3], points[-1], parts[i][4])
-        summary["grid"] = {"keys": list(grid.keys), "batch_size": grid.batch_size, "points": points}
+    # (grid point, its config, its result, its summary, its figure directory): the run itself without a grid
+    parts = [(None, cfg, result, summary, out_dir / "figures")]
+    if grid is not None:
+        parts = []
+        for g in range(grid.size):
+            res = point_result(result, grid, g)
+            point = {"index": g, "label": grid.label(g), "values": grid.points[g], "overrides": grid.overrides(g),
+                     **summarize(res, grid.batch_size)}
+            parts.append((g, point_config(cfg, grid.points[g]), res, point, out_dir / "figures" / grid.label(g)))
+        summary["grid"] = {"keys": list(grid.keys), "batch_size": grid.batch_size, "points": [p[3] for p in parts]}
     write_json(out_dir / "metrics.json", summary)
     if cfg.logger.trajectory and result.time.numel():
         title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={batch_size(cfg)}, "
@@ -188,8 +187,8 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     return summary
 
 
-def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, figs: dict, tb: TensorBoardLogger | None,
-                       out_dir: Path, grid: ParameterGrid | None, g: int | None) -> None:
+def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, figs: dict,
+                       tb: TensorBoardLogger | None, out_dir: Path, grid: ParameterGrid | None, g: int | None) -> None:
     """The end-of-run TensorBoard events of a run (or of grid point ``g``, with ``cfg`` its point's config): the
     samples if they were not streamed (``tb`` None), W histograms, the summary text, HParams and the figures."""
     if tb is None:

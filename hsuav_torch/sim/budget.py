@@ -33,7 +33,8 @@ _SIZE_KEYS = {"rbf": "centres_per_dim", "rbf_full": "centres_per_dim", "mlp": "h
 def memory_estimate(cfg: ExperimentConfig) -> dict[str, tuple[str, int]]:
     """Bytes a validated run will hold at its peak, per part: {part: (config key that scales it, bytes)}.
 
-    Parts: ``state`` (per-environment plant and controller state, ``sim.batch_size`` times the grid's points), one entry per loop's
+    Parts: ``state`` (per-environment plant and controller state, ``sim.batch_size`` times the grid's points), one
+    entry per loop's
     approximator (its adapted state and temporaries, ``approximator.<loop>.<size key>``) and ``trajectory``
     (the logged signals, ``sim.log_dt``; none when it is 0)."""
     item = torch.finfo(getattr(torch, cfg.sim.dtype)).bits // 8

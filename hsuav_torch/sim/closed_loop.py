@@ -207,7 +207,8 @@ class ControllerPeriod:
     diverged), ``u_meas`` (ControlInput), ``new`` (bool [B], diverged in this period), ``reason`` (index into
     DIVERGENCE_REASONS [B]), ``exits`` (fit-range exits per environment [B] in this period) and, with ``telemetry``
     (what a run that logs trajectories needs), ``x`` (VehicleState), ``u_cmd`` (ControlInput), ``cmd`` and ``tel``
-    (the controller's telemetry). Without them the compiled period has a third of the outputs, 30-40 % less call overhead at B = 1.
+    (the controller's telemetry). Without them the compiled period has a third of the outputs, 30-40 % less call
+    overhead at B = 1.
     """
 
     def __init__(self, plant: ActuatedPlant, ctrl: DynamicSurfaceController, metrics: StreamingMetrics,
@@ -392,8 +393,8 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterG
     return record
 
 
-def _record(rec: SignalRecorder, t: float, x: VehicleState, u: ControlInput, u_cmd: ControlInput, cmd: dict[str, Tensor],
-            tel: dict[str, Tensor], ctrl: DynamicSurfaceController, point_size: int
+def _record(rec: SignalRecorder, t: float, x: VehicleState, u: ControlInput, u_cmd: ControlInput,
+            cmd: dict[str, Tensor], tel: dict[str, Tensor], ctrl: DynamicSurfaceController, point_size: int
             ) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
     """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names)). The adapted
     tensors are those of the first environment of each block of ``point_size`` (each grid point's environment 0):

@@ -1,12 +1,13 @@
 """The approximators of a config, built by Hydra's ``instantiate``: a built-in ``kind`` or any class by ``_target_``.
 
 ``approximator.loop3.kind=rbf`` selects a registered class (:data:`hsuav_torch.approximators.APPROXIMATORS`);
-``approximator.loop3._target_=my_module.MyApprox`` selects any importable :class:`~hsuav_torch.approximators.Approximator`
-subclass, the user's own included, with no edit to the package (``examples/approximators/`` has one). The constructor
-gets (n_in, n_out, batch_size, dtype, device), every config key of the loop that its signature names (following
-``**kwargs`` to the base classes: gamma_w, sigma_w, eta, c0, ...; ``seed`` when it takes one), the free-form keys of
-``approximator.<loop>.params``, and a grid's per-environment values as tensors [B]. The constructors validate their
-arguments; an error names the loop's key (``approximator.loop3.gamma_w``).
+``approximator.loop3._target_=my_module.MyApprox`` selects any importable
+:class:`~hsuav_torch.approximators.Approximator` subclass, the user's own included, with no edit to the package
+(``examples/approximators/`` has one). The constructor gets (n_in, n_out, batch_size, dtype, device), every config
+key of the loop that its signature names (following ``**kwargs`` to the base classes: gamma_w, sigma_w, eta, c0,
+...; ``seed`` when it takes one), the free-form keys of ``approximator.<loop>.params``, and a grid's
+per-environment values as tensors [B]. The constructors validate their arguments; an error names the loop's key
+(``approximator.loop3.gamma_w``).
 """
 
 from __future__ import annotations
@@ -70,7 +71,8 @@ def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "a
     kw = {k: v for k, v in asdict(cfg).items() if k in accepted and k not in _CONTROLLER_KEYS}
     for name, value in cfg.params.items():
         if name not in accepted:
-            raise ConfigError(f"{key}.params.{name}", value, f"a keyword of {cls.__qualname__}: one of {sorted(accepted)}")
+            raise ConfigError(f"{key}.params.{name}", value,
+                              f"a keyword of {cls.__qualname__}: one of {sorted(accepted)}")
         kw[name] = value
     if "seed" in accepted:
         kw["seed"] = seed
@@ -78,8 +80,8 @@ def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "a
 
 
 def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size: int, seed: int | Sequence[int],
-                        dtype: torch.dtype,
-                        device: torch.device, parameters: Mapping[str, Tensor] | None = None) -> dict[str, Approximator]:
+                        dtype: torch.dtype, device: torch.device, parameters: Mapping[str, Tensor] | None = None
+                        ) -> dict[str, Approximator]:
     """One approximator per loop (loop1, loop2, loop3), instantiated by Hydra from its config.
 
     ``parameters``: per-environment values [B] keyed ``approximator.<loop>.<name>`` (a key of
