@@ -7,9 +7,11 @@ Every job directory holding a ``metrics.json`` is one run, and every point of a 
 config values that differ between jobs (seed excluded), or by the ``--by`` keys (e.g.
 ``approximator`` or ``ablation``; an overridden key or a key of metrics.json's ``config``). Per group
 and metric it reports mean +- std over seeds *and* environments of the per-environment values of the
-valid (non-diverged) environments (null or non-finite values count as missing), the number of runs,
-environments, diverged environments and partial runs (``"partial": true``: interrupted or stopped
-early; pooled with the complete ones, with a warning, unless ``--complete-only`` leaves them out).
+valid environments - feasible (metrics.json's ``per_env.feasible``, from the feasibility screen) and not
+diverged; null or non-finite values count as missing -, the number of runs, environments, infeasible
+environments, controller failures (divergences of feasible environments) and partial runs (``"partial":
+true``: interrupted or stopped early; pooled with the complete ones, with a warning, unless
+``--complete-only`` leaves them out).
 Jobs without a usable metrics.json (none, truncated, missing keys) are reported as failed, with their
 error. Outputs: ``comparison.md``, ``comparison.csv``, ``comparison.png`` in ``--out`` (default: the
 sweep directory). Exit status: 0, 1 when a job failed, 2 when nothing was found or a ``--by`` key
@@ -155,35 +157,47 @@ def _group_keys(runs: list[dict], by: list[str] | None) -> list[str]:
     return [k for k in keys if len({r["overrides"].get(k) for r in runs}) > 1] or keys[:1]
 
 
-def _valid_values(vals: Any, diverged: list) -> list[float]:
-    """The finite entries of a per-environment list whose environment did not diverge (no flag: valid)."""
+def _flags(per_env: dict, name: str, n: int, default: bool) -> list[bool]:
+    """A per-environment 0/1 list of metrics.json as bools (``default`` where absent: files before the screen)."""
+    vals = per_env.get(name)
+    if not isinstance(vals, list):
+        return [default] * n
+    return [bool(v) if isinstance(v, (int, float)) else default for v in vals] + [default] * (n - len(vals))
+
+
+def _valid_values(vals: Any, valid: list[bool]) -> list[float]:
+    """The finite entries of a per-environment list whose environment is valid (feasible and not diverged)."""
     if not isinstance(vals, list):
         return []
     return [float(v) for i, v in enumerate(vals)
-            if isinstance(v, (int, float)) and math.isfinite(v) and not (i < len(diverged) and diverged[i])]
+            if isinstance(v, (int, float)) and math.isfinite(v) and (i >= len(valid) or valid[i])]
 
 
 def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str], dict[str, dict]]:
-    """(group keys, {group label: {"runs", "n_envs", "n_diverged", "partial", metric: per-env array}}).
+    """(group keys, {group label: {"runs", "n_envs", "n_infeasible", "n_failures", "partial", metric: per-env array}}).
 
-    ``partial`` counts the group's partial runs; a metric's array holds the finite values of the valid
-    environments of every run of the group (null entries left out).
+    ``n_failures`` counts the divergences of feasible environments, ``partial`` the group's partial runs; a metric's
+    array holds the finite values of the valid environments (feasible, not diverged) of every run of the group
+    (null entries left out).
     """
     keys = _group_keys(runs, by)
     groups: dict[str, dict] = {}
     for r in runs:
         label = ", ".join(f"{k}={r['overrides'].get(k, _config_value(r['metrics'], k))}" for k in keys) or "all"
-        g = groups.setdefault(label, {"runs": 0, "n_envs": 0, "n_diverged": 0, "partial": 0,
+        g = groups.setdefault(label, {"runs": 0, "n_envs": 0, "n_infeasible": 0, "n_failures": 0, "partial": 0,
                                       **{m: [] for m in METRICS}})
         m = r["metrics"]
-        g["runs"] += 1
-        g["n_envs"] += m["n_envs"]
-        g["n_diverged"] += m["n_diverged"]
-        g["partial"] += int(m["partial"])
         per_env = m["per_env"]
-        diverged = per_env.get("diverged") or []
+        n = m["n_envs"]
+        diverged, feasible = _flags(per_env, "diverged", n, False), _flags(per_env, "feasible", n, True)
+        g["runs"] += 1
+        g["n_envs"] += n
+        g["n_infeasible"] += sum(not f for f in feasible)
+        g["n_failures"] += sum(d and f for d, f in zip(diverged, feasible))
+        g["partial"] += int(m["partial"])
+        valid = [f and not d for d, f in zip(diverged, feasible)]
         for name in METRICS:
-            g[name].extend(_valid_values(per_env.get(name), diverged))
+            g[name].extend(_valid_values(per_env.get(name), valid))
     for g in groups.values():
         for name in METRICS:
             g[name] = np.asarray(g[name], dtype=float)
@@ -225,17 +239,18 @@ def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict]
     """
     out.mkdir(parents=True, exist_ok=True)
     shown = [m for m in METRICS if any(g[m].size for g in groups.values())]
-    head = ["group", "runs", "envs", "diverged", "partial", *shown]
+    head = ["group", "runs", "envs", "infeasible", "failures", "partial", *shown]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     rows = []
     for label, g in groups.items():
-        counts = [g["runs"], g["n_envs"], g["n_diverged"], g["partial"]]
+        counts = [g["runs"], g["n_envs"], g["n_infeasible"], g["n_failures"], g["partial"]]
         lines.append("| " + " | ".join([label, *map(str, counts), *(_fmt(g[m]) for m in shown)]) + " |")
         rows.append([label, *counts,
                      *(x for m in shown for x in ((g[m].mean(), g[m].std()) if g[m].size else (math.nan, math.nan)))])
     scope = "complete runs only" if partial_left_out else "partial runs included"
-    md = [f"Grouped by: {', '.join(keys) or '-'}; mean ± std over seeds and environments (valid environments, "
-          f"{scope}).", "", *lines]
+    md = [f"Grouped by: {', '.join(keys) or '-'}; mean ± std over seeds and environments (valid environments: "
+          f"feasible and not diverged; {scope}). infeasible: vehicles the feasibility screen found untrimmable over "
+          "the scenario's commands; failures: controller failures, divergences of feasible vehicles.", "", *lines]
     if partial:
         title = "left out of the statistics" if partial_left_out else "pooled in the statistics above"
         md += ["", f"Partial runs ({len(partial)}, {title}):", ""]
@@ -247,7 +262,7 @@ def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict]
     (out / "comparison.md").write_text(text)
     with open(out / "comparison.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["group", "runs", "envs", "diverged", "partial",
+        w.writerow(["group", "runs", "envs", "infeasible", "failures", "partial",
                     *(f"{m}_{s}" for m in shown for s in ("mean", "std"))])
         w.writerows(rows)
     box = [m for m in ("alpha_rms_deg", "beta_rms_deg", "mu_rms_deg", "gamma_rms_deg", "effort_rms_deg") if m in shown]

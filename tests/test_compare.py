@@ -59,7 +59,7 @@ def test_partial_runs_are_counted_pooled_and_warned_about(sweep_with_partial: Pa
     assert rows["approximator=none"]["runs"] == "2" and rows["approximator=none"]["envs"] == "4"
     assert float(rows["approximator=none"]["alpha_rms_deg_mean"]) == pytest.approx((1 + 3 + 10 + 20) / 4)
     md = (sweep_with_partial / "comparison.md").read_text()
-    assert "| group | runs | envs | diverged | partial |" in md
+    assert "| group | runs | envs | infeasible | failures | partial |" in md
     assert "Partial runs (1, pooled in the statistics above)" in md
     assert "- `1` (approximator=none seed=1): interrupted at t = 12.5 s" in md
 
@@ -147,11 +147,26 @@ def test_nulls_anywhere_count_as_missing(tmp_path: Path) -> None:
     assert compare.main([str(tmp_path), "--by", "approximator", "controller.k2"]) == 0
     rows = _rows(tmp_path)
     none, rbf = rows["approximator=none, controller.k2=?"], rows["approximator=rbf, controller.k2=11.0"]
-    assert none["diverged"] == "2" and math.isnan(float(none["alpha_rms_deg_mean"]))
+    assert none["failures"] == "2" and math.isnan(float(none["alpha_rms_deg_mean"]))
     assert float(rbf["alpha_rms_deg_mean"]) == pytest.approx(3.0)  # 1 and 5: null and NaN left out
     assert "beta_rms_deg_mean" not in rbf  # a metric with no value anywhere is not shown
     md = (tmp_path / "comparison.md").read_text()
-    assert "| approximator=none, controller.k2=? | 1 | 2 | 2 | 0 | n/a |" in md
+    assert "| approximator=none, controller.k2=? | 1 | 2 | 0 | 2 | 0 | n/a |" in md
+
+
+def test_infeasible_environments_are_counted_apart_and_left_out(tmp_path: Path) -> None:
+    """A vehicle the feasibility screen flagged is no controller failure and no sample of the statistics."""
+    m = _metrics([1.0, 50.0, 70.0, 3.0], diverged=[0.0, 1.0, 1.0, 0.0])
+    m["per_env"]["feasible"] = [1.0, 0.0, 1.0, 0.0]
+    _job(tmp_path, "0", ["approximator=rbf"], m)
+    _job(tmp_path, "1", ["approximator=mlp"], _metrics([2.0, 4.0]))  # written before the screen: all feasible
+    assert compare.main([str(tmp_path)]) == 0
+    rows = _rows(tmp_path)
+    rbf, mlp = rows["approximator=rbf"], rows["approximator=mlp"]
+    assert (rbf["envs"], rbf["infeasible"], rbf["failures"]) == ("4", "2", "1")  # env 2: feasible and diverged
+    assert float(rbf["alpha_rms_deg_mean"]) == pytest.approx(1.0)  # env 0 alone: feasible and not diverged
+    assert (mlp["infeasible"], mlp["failures"]) == ("0", "0")
+    assert float(mlp["alpha_rms_deg_mean"]) == pytest.approx(3.0)
 
 
 def test_default_grouping_and_missing_metrics_json_unchanged(tmp_path: Path) -> None:

@@ -42,6 +42,22 @@ DEFAULTS = [
     ("turn", 1.0, {"gamma_c": 0.0, "chi_c": 0.0, "beta_c": 0.0, "V_c": V_TRIM}),
     ("turn", 17.0, {"gamma_c": 0.0, "chi_c": 0.5, "beta_c": 0.0, "V_c": V_TRIM}),
     ("turn", 32.0, {"gamma_c": 0.0, "chi_c": 1.0, "beta_c": 0.0, "V_c": V_TRIM}),
+    # envelope: absolute alpha 1.5 (2 s), 3.0 (7 s), 2.25 (12 s) deg, sine 0.75 deg / 6 s from 18 s, beta doublet
+    # 0.5 / -0.5 deg at 3 / 5 s, bank 10 / -10 / 0 deg at 14 / 20 / 26 s
+    ("envelope", 1.0, {"alpha_c": TRIM_DEG, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 2.0, {"alpha_c": 1.5, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 3.5, {"alpha_c": 1.5, "beta_c": 0.5, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 5.5, {"alpha_c": 1.5, "beta_c": -0.5, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 9.0, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 15.0, {"alpha_c": 2.25, "beta_c": 0.0, "mu_c": 10.0, "V_c": V_TRIM}),
+    ("envelope", 19.5, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 10.0, "V_c": V_TRIM}),
+    ("envelope", 29.0, {"alpha_c": 2.25 + 0.75 * math.sin(2 * math.pi * 11.0 / 6.0), "beta_c": 0.0, "mu_c": 0.0,
+                        "V_c": V_TRIM}),
+    # climb_turn: gamma 0 -> 0.75 deg over 2-14 s, chi 0 -> 1 deg over 5-35 s, beta doublet 0.5 / -0.5 at 18 / 22 s
+    ("climb_turn", 8.0, {"gamma_c": 0.375, "chi_c": 0.1, "beta_c": 0.0, "V_c": V_TRIM}),
+    ("climb_turn", 20.0, {"gamma_c": 0.75, "chi_c": 0.5, "beta_c": 0.5, "V_c": V_TRIM}),
+    ("climb_turn", 23.0, {"gamma_c": 0.75, "chi_c": 0.6, "beta_c": -0.5, "V_c": V_TRIM}),
+    ("climb_turn", 40.0, {"gamma_c": 0.75, "chi_c": 1.0, "beta_c": 0.0, "V_c": V_TRIM}),
 ]
 
 
@@ -56,7 +72,8 @@ def test_default_commands_unchanged(name: str, t: float, expected: dict[str, flo
 def test_default_params_unchanged() -> None:
     assert vars(parse_params("manoeuvre", None)) == {
         "alpha_steps_deg": [[2.0, 0.25], [10.0, -0.25], [18.0, 0.0]], "alpha_sine_deg": 0.15, "sine_period": 5.0,
-        "mu_steps_deg": [[4.0, 15.0], [12.0, -15.0], [20.0, 15.0], [26.0, 0.0]]}
+        "mu_steps_deg": [[4.0, 15.0], [12.0, -15.0], [20.0, 15.0], [26.0, 0.0]], "beta_steps_deg": [],
+        "sine_start": 18.0}
     assert vars(parse_params("paper", {})) == {"gamma_final_deg": 1.0, "ramp_start": 2.0, "ramp_end": 17.0}
     assert vars(parse_params("turn", {})) == {"chi_final_deg": 1.0, "ramp_start": 2.0, "ramp_end": 32.0}
 
@@ -106,6 +123,11 @@ WRONG_TYPES = [
     ("manoeuvre", {"alpha_steps_deg": [[2.0, "x"]]}, "scenario.params.alpha_steps_deg[0][1]", "a finite number (deg)"),
     ("manoeuvre", {"alpha_steps_deg": [[None, 0.1]]}, "scenario.params.alpha_steps_deg[0][0]", "a finite number (s)"),
     ("manoeuvre", [["sine_period", 5.0]], "scenario.params", "a mapping"),
+    ("envelope", {"beta_steps_deg": [[3.0, 0.5], [2.0, 0.0]]}, "scenario.params.beta_steps_deg[1][0]",
+     "step times non-decreasing"),
+    ("envelope", {"sine_start": -1.0}, "scenario.params.sine_start", "a time >= 0 s"),
+    ("climb_turn", {"chi_ramp": [5.0]}, "scenario.params.chi_ramp", "a [t0, t1] pair"),
+    ("climb_turn", {"gamma_ramp": [5.0, 5.0]}, "scenario.params.gamma_ramp[1]", "a time > gamma_ramp[0] = 5 s"),
 ]
 
 

@@ -173,21 +173,6 @@ class LinearModel:
         return out
 
 
-def _float64(plant: WingedCone) -> WingedCone:
-    """The same plant (same multipliers, corrections and clipping) computing in float64."""
-    if plant.dtype == torch.float64:
-        return plant
-    out = object.__new__(WingedCone)
-    out.__dict__.update(plant.__dict__)
-    out.dtype = torch.float64
-    out.multipliers = {k: v.double() for k, v in plant.multipliers.items()}
-    for name in ("mass", "ixx", "iyy", "izz", "x_cg"):
-        setattr(out, name, getattr(plant, name).double())
-    if plant.disturbance is not None:
-        out.disturbance = plant.disturbance.double()
-    return out
-
-
 def _output_functions(outputs: Sequence[str] | Mapping[str, OutputFn] | None) -> dict[str, OutputFn | int]:
     """Name -> an :data:`OUTPUTS` function, a user function, or a state index (an output that is a state)."""
     if outputs is None:
@@ -337,7 +322,7 @@ def linearize(plant: WingedCone, point: TrimResult | tuple | None = None,
     if not isinstance(check_validity, bool):
         raise ConfigError("check_validity", check_validity, "a bool")
     fns = _output_functions(outputs)
-    work = _float64(plant)
+    work = plant if plant.dtype == torch.float64 else plant.converted(torch.float64)
     x0, u0, cond = _operating_point(work, point, mach, altitude, gamma, bank)
     # unclipped fits (AeroCorrections(clip=False)) are differentiated as they are, outside the range too
     if check_validity and work.aero_corrections.clip:

@@ -12,6 +12,8 @@ defaults:
   - logger: tensorboard
   - faults: none
   - ablation: none
+  # A preset of several groups at once (conf/experiment/, `# @package _global_`), e.g. experiment=envelope.
+  - experiment: null
   - _self_
 
 seed: 0
@@ -55,8 +57,11 @@ hydra:
 
       == Config groups ==
         approximator  the approximator of every backstepping step: mlp (default), rbf, rbf_full, none
-        scenario      the commands: manoeuvre (attitude mode, default), paper (flight-path, gamma ramp), turn
-        uncertainty   per-environment parameter uncertainty: none (default), moderate (+-20 % aero, +-10 % mass)
+        scenario      the commands: manoeuvre (attitude mode, default), envelope (attitude, alpha 1.5-3.0 deg),
+                      paper (flight-path, gamma ramp), turn, climb_turn (climb, banked turn and sideslip)
+        uncertainty   per-environment parameter uncertainty: none (default), moderate (+-20 % aero, +-10 % mass),
+                      structured (derivative errors, alpha nonlinearities, control loss with alpha, c.g. shift)
+        experiment    presets of several groups: envelope (take-off vehicle, envelope scenario, structured)
         vehicle       the preset: light (default), takeoff, light_cg_at_mrc
         controller    gains and filters: paper (k2 = 11, k3 = 13, tau2 = tau3 = 0.02 s)
         ablation      switch one mechanism off or change it: none, no_robust, no_sigma, e_mod, slow_filters, ...

@@ -111,7 +111,8 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
 
     try:
         result = simulate(cfg, progress=progress, stop=AnyEvent(stop, pruner and pruner.event),
-                          on_sample=on_sample if loggers or pruner else None)
+                          on_sample=on_sample if loggers or pruner else None,
+                          on_screen=pruner.bound.set_feasible if pruner is not None else None)
     except BaseException:
         for tb in loggers.values():
             tb.close()
@@ -131,11 +132,13 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
                              "pruned_at_s": pruned["at_s"] if pruned else None,
                              "best_at_start": pruner.best if pruner is not None else None})
     alpha = summary["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan)
-    log.info("%s: %d/%d diverged, mean alpha RMS %.4g deg, %.1f s wall; wrote %s", cfg.scenario.name,
-             summary["n_diverged"], summary["n_envs"], alpha, summary["wall_time_s"], out_dir)
+    log.info("%s: %d/%d feasible environments diverged (controller failures), %d infeasible; mean alpha RMS %.4g deg "
+             "(feasible, not diverged), %.1f s wall; wrote %s", cfg.scenario.name, summary["n_failures"],
+             summary["n_envs"] - summary["n_infeasible"], summary["n_infeasible"], alpha, summary["wall_time_s"],
+             out_dir)
     for point in summary.get("grid", {}).get("points", ()):
-        log.info("  grid point %s: %d/%d diverged, mean alpha RMS %.4g deg, objective %.6g", point["label"],
-                 point["n_diverged"], point["n_envs"],
+        log.info("  grid point %s: %d/%d feasible diverged, mean alpha RMS %.4g deg, objective %.6g", point["label"],
+                 point["n_failures"], point["n_envs"] - point["n_infeasible"],
                  point["channels"].get("alpha", {}).get("rms_deg", {}).get("mean", math.nan),
                  point["objective"]["value"])
     log.info("objective %.6g%s", summary["objective"]["value"],

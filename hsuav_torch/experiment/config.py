@@ -21,12 +21,13 @@ from ..integrators import INTEGRATORS
 from ..sim.closed_loop import Envelope
 from ..sim.faults import SENSOR_CHANNELS, SURFACES, FaultSpec
 from ..sim.scenarios import SCENARIOS, get_scenario, validate_params
+from ..vehicle.uncertainty import UncertaintySpec
 from .grid import parameter_grid, point_config
 from .instantiate import approximator_arguments
 
-__all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "VehicleConfig",
-           "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig", "validate",
-           "env_ids", "batch_size"]
+__all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
+           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
+           "validate", "uncertainty_spec", "env_ids", "batch_size"]
 
 
 @dataclass
@@ -100,6 +101,19 @@ class ScenarioConfig:
 
 
 @dataclass
+class FeasibilityConfig:
+    """The feasibility screen run before a simulation (:mod:`hsuav_torch.sim.feasibility`)."""
+
+    screen: bool = True  # trim every sampled vehicle over the scenario's commands before the run
+    # What to do with an infeasible vehicle: "keep" flies it (reported apart in metrics.json, left out of the
+    # statistics and the objective); "resample" replaces it by the next environment indices past the batch's
+    # (sim.env_ids records the ones flown) until a feasible one is found.
+    infeasible: str = "keep"
+    margin_deg: float = 1.0  # deg of each surface's travel left for manoeuvring beyond the trim
+    max_resample_rounds: int = 20
+
+
+@dataclass
 class SimConfig:
     dt: float = 0.002  # plant step (s)
     duration: float | None = None  # s, a multiple of controller.dt; None: the scenario's duration
@@ -118,6 +132,7 @@ class SimConfig:
     # delta<i>_rms, n<i>_error_rms, n<i>_error_ratio; Delta2/Delta3 signals): one more plant evaluation per period.
     approximation_metrics: bool = True
     envelope: Envelope = field(default_factory=Envelope)
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
 
 @dataclass
@@ -128,12 +143,14 @@ class VehicleConfig:
 
 @dataclass
 class UncertaintyConfig:
-    """Relative ranges per parameter group (see :class:`hsuav_torch.UncertaintySpec`), and explicit
-    multipliers for chosen environments (``overrides: {"3": {"Cm_control": 0.1}}``)."""
+    """Relative ranges per parameter group, amplitudes of structured errors (see :class:`hsuav_torch.UncertaintySpec`
+    and :data:`hsuav_torch.vehicle.uncertainty.STRUCTURED_ERRORS`), and explicit values for chosen environments
+    (``overrides: {"3": {"Cm_control": 0.1}}``)."""
 
     ranges: dict[str, float] = field(default_factory=dict)
     distribution: str = "uniform"
     overrides: dict[str, dict[str, float]] = field(default_factory=dict)
+    errors: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -208,6 +225,14 @@ def _finite(key: str, v: Any) -> None:
 def _positive(key: str, v: Any) -> None:
     if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
         raise ConfigError(key, v, "a positive finite number")
+
+
+def uncertainty_spec(cfg: ExperimentConfig) -> UncertaintySpec:
+    """The :class:`~hsuav_torch.UncertaintySpec` of ``cfg.uncertainty`` (ranges, distribution, overrides, structured
+    errors); raises :class:`ConfigError` naming ``uncertainty.<key>`` for a bad one."""
+    u = cfg.uncertainty
+    return UncertaintySpec(dict(u.ranges), u.distribution, {int(k): dict(v) for k, v in u.overrides.items()},
+                           dict(u.errors))
 
 
 def validate(cfg: ExperimentConfig) -> None:
@@ -292,8 +317,8 @@ def validate(cfg: ExperimentConfig) -> None:
     for k in cfg.uncertainty.overrides:
         if not str(k).isdigit():
             raise ConfigError(f"uncertainty.overrides.{k}", cfg.uncertainty.overrides[k], "an environment index key")
-    if cfg.uncertainty.distribution not in ("uniform", "normal"):
-        raise ConfigError("uncertainty.distribution", cfg.uncertainty.distribution, "'uniform' or 'normal'")
+    uncertainty_spec(cfg)  # checks every range, amplitude and override, naming uncertainty.<key>
+    _validate_feasibility(cfg)
     for loop in ("loop1", "loop2", "loop3"):
         a: LoopApproximatorConfig = getattr(cfg.approximator, loop)
         p = f"approximator.{loop}"
@@ -374,6 +399,25 @@ def env_ids(cfg: ExperimentConfig) -> Sequence[int]:
     ids = list(cfg.sim.env_ids) or range(cfg.sim.batch_size)
     grid = parameter_grid(cfg)
     return ids if grid is None else grid.environment_ids(ids)
+
+
+def _validate_feasibility(cfg: ExperimentConfig) -> None:
+    f = cfg.sim.feasibility
+    if f.infeasible not in ("keep", "resample"):
+        raise ConfigError("sim.feasibility.infeasible", f.infeasible, "'keep' or 'resample'")
+    if not (_checks.is_real(f.margin_deg) and 0 <= f.margin_deg < cfg.actuator.max_deflection_deg):
+        raise ConfigError("sim.feasibility.margin_deg", f.margin_deg,
+                          f"a margin in [0, actuator.max_deflection_deg = {cfg.actuator.max_deflection_deg:g}) deg")
+    if not _checks.is_integer(f.max_resample_rounds, 1):
+        raise ConfigError("sim.feasibility.max_resample_rounds", f.max_resample_rounds, "an integer >= 1")
+    if f.infeasible == "resample":
+        if not f.screen:
+            raise ConfigError("sim.feasibility.infeasible", f.infeasible, "'keep' with sim.feasibility.screen=false "
+                              "(resampling needs the screen)")
+        grid = parameter_grid(cfg)
+        if grid is not None and "seed" in grid.keys:
+            raise ConfigError("sim.feasibility.infeasible", f.infeasible, "'keep' with a grid over seeds (each point "
+                              "then flies other vehicles; resample per run instead)")
 
 
 def _validate_faults(cfg: ExperimentConfig) -> None:

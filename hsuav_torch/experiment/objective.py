@@ -3,7 +3,8 @@ certain lower bound on it that prunes an Optuna trial while it flies.
 
 The objective of a run of B environments (lower is better)::
 
-    J   = (1/B) sum_i J_i
+    J   = (1/|F|) sum_{i in F} J_i        F: the feasible environments (all B without the feasibility screen, or if
+                                            none is feasible; :mod:`hsuav_torch.sim.feasibility`)
     J_i = sum_{c in channels} RMS_c,i + effort_weight * effort_i + rate_weight * rate_i     (stayed in the envelope)
     J_i = divergence_value                                                                 (diverged)
 
@@ -33,7 +34,7 @@ from torch import Tensor
 from .config import ExperimentConfig, ObjectiveConfig
 from ..vehicle.state import STATE_NAMES
 
-__all__ = ["per_environment", "evaluate", "RunningBound"]
+__all__ = ["per_environment", "feasible_mask", "evaluate", "RunningBound"]
 
 RAD2DEG = 180.0 / math.pi
 _STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
@@ -48,23 +49,34 @@ def per_environment(metrics: dict[str, Tensor], cfg: ObjectiveConfig) -> Tensor:
     return torch.where(metrics["diverged"] > 0.5, torch.full_like(j, cfg.divergence_value), j)
 
 
+def feasible_mask(metrics: dict[str, Tensor]) -> Tensor:
+    """Bool [B]: the environments J is averaged over, the feasible ones (every one without the screen's
+    ``feasible`` metric, or when none is feasible)."""
+    d = metrics["diverged"]
+    f = metrics["feasible"] > 0.5 if "feasible" in metrics else torch.ones_like(d, dtype=torch.bool)
+    return f if bool(f.any()) else torch.ones_like(f)
+
+
 def evaluate(metrics: dict[str, Tensor], cfg: ObjectiveConfig) -> dict[str, Any]:
     """metrics.json's ``objective`` of a run (or of a grid point, with its environments' metrics).
 
     Returns ``{"value": J, "tracking_deg", "effort_term", "rate_term"}`` (the means of the three parts over the
-    environments that stayed in the envelope; NaN when none did), ``"n_diverged"``, ``"n_envs"`` and the definition
+    feasible environments that stayed in the envelope; NaN when none did), ``"n_diverged"`` (controller failures:
+    feasible environments that diverged), ``"n_envs"`` (feasible environments), ``"n_infeasible"`` and the definition
     (``channels``, ``effort_weight``, ``rate_weight``, ``divergence_value``)."""
     j = per_environment(metrics, cfg)
-    ok = metrics["diverged"] <= 0.5
+    feasible = feasible_mask(metrics)
+    ok = (metrics["diverged"] <= 0.5) & feasible
 
     def mean(v: Tensor) -> float:
         return float(v[ok].double().mean()) if bool(ok.any()) else math.nan
 
     tracking = sum(metrics[f"{c}_rms_deg"].double() for c in cfg.channels)
-    return {"value": float(j.mean()), "tracking_deg": mean(tracking),
+    return {"value": float(j[feasible].mean()), "tracking_deg": mean(tracking),
             "effort_term": cfg.effort_weight * mean(metrics["effort_rms_deg"]),
             "rate_term": cfg.rate_weight * mean(metrics["rate_rms_deg_s"]),
-            "n_diverged": int((~ok).sum()), "n_envs": int(j.numel()),
+            "n_diverged": int(((metrics["diverged"] > 0.5) & feasible).sum()), "n_envs": int(feasible.sum()),
+            "n_infeasible": int((~feasible).sum()),
             "channels": list(cfg.channels), "effort_weight": cfg.effort_weight, "rate_weight": cfg.rate_weight,
             "divergence_value": cfg.divergence_value}
 
@@ -95,6 +107,12 @@ class RunningBound:
         self.effort_sumsq: Tensor | None = None
         self.rate_sumsq: Tensor | None = None
         self.diverged: Tensor | None = None
+        self.feasible: Tensor | None = None  # bool [B] from the feasibility screen (None: every environment)
+
+    def set_feasible(self, feasible: Tensor) -> None:
+        """Average the bound over the feasible environments ``feasible`` (bool [B]) only, as J is (``on_screen`` of
+        :func:`~hsuav_torch.experiment.simulation.simulate`)."""
+        self.feasible = feasible if bool(feasible.any()) else torch.ones_like(feasible)
 
     def update(self, t: float, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
         """Add the sample of the controller period at ``t`` (s): the errors, surfaces and states of [B] environments,
@@ -141,4 +159,8 @@ class RunningBound:
         j = self.per_environment()
         if not j.numel():
             return [0.0 for _ in self.groups]
-        return [float(j[g].mean()) for g in self.groups]
+        if self.feasible is None:
+            return [float(j[g].mean()) for g in self.groups]
+        # a group without a feasible environment averages all of them, as J does
+        return [float(j[g][self.feasible[g]].mean()) if bool(self.feasible[g].any()) else float(j[g].mean())
+                for g in self.groups]

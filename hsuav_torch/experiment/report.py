@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import torch
+
 from ..sim.metrics import batch_stats
 from ..sim.result import SimResult
 
@@ -20,11 +22,19 @@ def summarize(result: SimResult, n_envs: int) -> dict:
     composite Lyapunov value's maximum, final value and fitted ultimate bound (``lyapunov_*``, the fit with
     trajectory logging on: :func:`~hsuav_torch.sim.metrics.lyapunov_fit`) and the fraction of time each
     approximator's inputs spent outside [-1, 1]^n (``outside_omega_<loop>``);
-    S = {"mean", "std", "p50", "p95", "max"} over the environments that did not diverge.
+    S = {"mean", "std", "p50", "p95", "max"} over the FEASIBLE environments that did not diverge.
+
+    Feasibility (:mod:`hsuav_torch.sim.feasibility`): ``n_infeasible`` and ``infeasible`` (``[{"env", "reason"}]``)
+    are the environments the screen found untrimmable over the scenario's commands; ``n_failures`` counts the
+    controller failures, the divergences of feasible environments, ``n_diverged`` every divergence; ``feasibility``
+    the screen's conditions, margin and resampled environments (``{"screened": false}`` without the screen).
     """
     m = result.metrics
     diverged = m["diverged"] > 0.5
-    valid = ~diverged
+    feasible = m["feasible"] > 0.5 if "feasible" in m else torch.ones_like(diverged)
+    valid = ~diverged & feasible
+    screen = dict(result.info.get("feasibility", {"screened": False}))
+    reasons, envs = screen.pop("reasons", []), screen.pop("envs", [])
     channels = {}
     for c in result.info["channels"]:
         if c == "V":
@@ -35,9 +45,14 @@ def summarize(result: SimResult, n_envs: int) -> dict:
     control = {k: batch_stats(m[k][valid]) for k in ("effort_rms_deg", "rate_rms_deg_s", "saturation_fraction")}
     approximation = {k: batch_stats(m[k][valid]) for k in m if k.startswith(("delta", "n2_", "n3_"))}
     stability = {k: batch_stats(m[k][valid]) for k in m if k.startswith(("lyapunov", "outside_omega"))}
+    infeasible = [{"env": envs[i], "reason": reasons[i]} for i in torch.nonzero(~feasible).flatten().tolist()]
     return {
         "n_envs": n_envs,
         "n_diverged": int(diverged.sum()),
+        "n_infeasible": len(infeasible),
+        "n_failures": int((diverged & feasible).sum()),
+        "infeasible": infeasible,
+        "feasibility": screen,
         "partial": bool(result.partial),
         "interrupted": bool(result.info.get("interrupted", False)),
         "wall_time_s": float(result.info["wall_time_s"]),

@@ -22,14 +22,15 @@ from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..sim.closed_loop import ControllerPeriod
 from ..sim.faults import Faults
+from ..sim.feasibility import Feasibility, screen
 from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
 from ..sim.plant import ActuatedPlant
 from ..sim.result import SignalRecorder, SimResult
 from ..sim.scenarios import get_scenario
-from ..vehicle import ActuatorParams, UncertaintySpec, WingedCone, trim
+from ..vehicle import ActuatorParams, WingedCone, trim
 from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, stacked
 from .budget import check_memory
-from .config import ExperimentConfig, batch_size, env_ids, validate
+from .config import ExperimentConfig, batch_size, env_ids, uncertainty_spec, validate
 from .grid import ParameterGrid, parameter_grid
 from .instantiate import build_approximators
 
@@ -86,8 +87,7 @@ def build(cfg: ExperimentConfig):
     ids = list(env_ids(cfg)) if cfg.sim.env_ids or grid is not None else None  # None: 0 .. B - 1
     seed = cfg.seed if grid is None else grid.seeds(cfg.seed)  # one per environment with a grid over seeds
     vehicle = WingedCone(cfg.vehicle.preset, B,
-                         UncertaintySpec(dict(cfg.uncertainty.ranges), cfg.uncertainty.distribution,
-                                         {int(k): dict(v) for k, v in cfg.uncertainty.overrides.items()}), seed,
+                         uncertainty_spec(cfg), seed,
                          cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
@@ -103,6 +103,80 @@ def build(cfg: ExperimentConfig):
                                           {k.removeprefix("controller."): v for k, v in values.items()
                                            if k.startswith("controller.")})
     return vehicle, plant, controller, scenario, tr
+
+
+def screen_feasibility(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr) -> Feasibility:
+    """The feasibility screen (:func:`~hsuav_torch.sim.feasibility.screen`) of every environment of ``vehicle`` for the
+    scenario of ``cfg`` at its flight condition, surface limit and ``sim.feasibility.margin_deg``. Without a grid over
+    seeds every grid point flies the same vehicles: the first point's are screened and the verdict repeated."""
+    grid = parameter_grid(cfg)
+    n = cfg.sim.batch_size if grid is None or "seed" not in grid.keys else vehicle.batch_size
+    f = _screen(cfg, vehicle if n == vehicle.batch_size else vehicle.select(slice(0, n)), scenario, tr)
+    repeat = vehicle.batch_size // n
+    return Feasibility(f.feasible.repeat(repeat), f.reasons * repeat, f.conditions, f.margin_deg)
+
+
+def _screen(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr) -> Feasibility:
+    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    return screen(vehicle, scenario, tr, duration, cfg.scenario.mach, cfg.scenario.altitude,
+                  math.radians(cfg.actuator.max_deflection_deg), math.radians(cfg.sim.feasibility.margin_deg))
+
+
+def _resample(cfg: ExperimentConfig, feasibility: Feasibility, scenario, tr
+              ) -> tuple[ExperimentConfig, Feasibility, list[dict]]:
+    """(the config with ``sim.env_ids`` set so that every infeasible environment is replaced by a feasible one, the
+    verdict for those, the replacements ``[{"env", "replaced_by", "reason"}]``). Candidates are the environment
+    indices past the batch's, in order, screened a batch at a time for ``sim.feasibility.max_resample_rounds``
+    rounds; an environment named by ``faults.envs`` or ``uncertainty.overrides`` is kept (the setting names it)."""
+    ids = list(cfg.sim.env_ids) or list(range(cfg.sim.batch_size))
+    pinned = set(cfg.faults.envs) | {int(k) for k in cfg.uncertainty.overrides}
+    pending = [i for i in range(len(ids)) if not bool(feasibility.feasible[i]) and ids[i] not in pinned]
+    feasible, reasons = feasibility.feasible[:len(ids)].clone(), list(feasibility.reasons[:len(ids)])
+    next_id, replaced, spec = max(ids) + 1, [], uncertainty_spec(cfg)
+    for _ in range(cfg.sim.feasibility.max_resample_rounds):
+        if not pending:
+            break
+        candidates = list(range(next_id, next_id + len(pending)))
+        next_id += len(pending)
+        v = WingedCone(cfg.vehicle.preset, len(candidates), spec, cfg.seed, cfg.vehicle.aero_corrections,
+                       dtype=torch.float64, env_ids=candidates)
+        f = _screen(cfg, v, scenario, tr)
+        still = []
+        for i, c, ok in zip(pending, candidates, f.feasible.tolist()):
+            if ok:
+                replaced.append({"env": ids[i], "replaced_by": c, "reason": reasons[i]})
+                ids[i], feasible[i], reasons[i] = c, True, ""
+            else:
+                still.append(i)
+        pending = still
+    if pending:
+        log.warning("sim.feasibility.infeasible=resample: %d environments still infeasible after %d rounds; flown "
+                    "and reported as infeasible", len(pending), cfg.sim.feasibility.max_resample_rounds)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, env_ids=ids))
+    repeat = len(feasibility.reasons) // len(ids)
+    return cfg, Feasibility(feasible.repeat(repeat), reasons * repeat, feasibility.conditions,
+                            feasibility.margin_deg), replaced
+
+
+def screened_build(cfg: ExperimentConfig):
+    """:func:`build` after the feasibility screen: ``(cfg, (vehicle, plant, controller, scenario, trim), record)``,
+    with ``cfg`` the config flown (``sim.env_ids`` changed by ``sim.feasibility.infeasible=resample``) and ``record``
+    None without the screen, else ``{"feasibility": Feasibility, "resampled": [...], "envs": the environment index
+    of each batch position}``."""
+    built = build(cfg)
+    if not cfg.sim.feasibility.screen:
+        return cfg, built, None
+    feasibility = screen_feasibility(cfg, built[0], built[3], built[4])
+    replaced: list[dict] = []
+    if cfg.sim.feasibility.infeasible == "resample" and feasibility.n_infeasible:
+        cfg, feasibility, replaced = _resample(cfg, feasibility, built[3], built[4])
+        built = build(cfg)
+    if feasibility.n_infeasible:
+        log.info("feasibility screen: %d of %d environments cannot be trimmed over the scenario's commands "
+                 "(flown, reported apart, left out of the statistics), e.g. environment %s: %s",
+                 feasibility.n_infeasible, len(feasibility.reasons), feasibility.infeasible(list(env_ids(cfg)))[0]["env"],
+                 feasibility.infeasible()[0]["reason"])
+    return cfg, built, {"feasibility": feasibility, "resampled": replaced, "envs": list(env_ids(cfg))}
 
 
 def command_limits(cfg: ExperimentConfig) -> dict[str, tuple[float, float]]:
@@ -126,7 +200,7 @@ def controller_period(cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: Dynamic
 
 
 def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
-             stop: threading.Event | None = None, on_sample: Any = None) -> SimResult:
+             stop: threading.Event | None = None, on_sample: Any = None, on_screen: Any = None) -> SimResult:
     """Run plant + actuators + controller for a batch and return signals and metrics.
 
     Parameters
@@ -140,6 +214,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     on_sample : optional callable (t [s], signals) called at every logged sample while the run goes, with
         ``signals`` the sample as recorded: name -> (Tensor [B, n], component names); the app streams it to
         TensorBoard.
+    on_screen : optional callable (feasible: bool Tensor [B]) called once the feasibility screen has run (the pruning
+        averages its bound over the feasible environments, as the objective does).
 
     Returns
     -------
@@ -158,7 +234,9 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     """
     cfg = as_experiment_config(cfg)
     check_memory(cfg)
-    vehicle, plant, ctrl, scenario, tr = build(cfg)
+    cfg, (vehicle, plant, ctrl, scenario, tr), screened = screened_build(cfg)
+    if on_screen is not None and screened is not None:
+        on_screen(screened["feasibility"].feasible)
     ids = env_ids(cfg)
     grid = parameter_grid(cfg)
     faults = plant.faults
@@ -203,7 +281,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 new = out["new"]
                 if bool(new.any()):
                     x_last = stacked(s.vehicle)
-                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), x_last[i])
+                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), x_last[i],
+                                                   screened and screened["feasibility"])
                                 for i in torch.nonzero(new).flatten().tolist()]
                     metrics.mark_diverged(new, t + dtc, out["reason"])
                 s, u_prev = out["s"], out["u_meas"]
@@ -224,8 +303,17 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
             "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": metrics.channels}
     if grid is not None:
         info["grid"] = grid
+    if screened is not None:
+        f = screened["feasibility"]
+        info["feasibility"] = {"screened": True, "margin_deg": f.margin_deg, "conditions": f.conditions,
+                               "reasons": f.reasons, "envs": screened["envs"], "resampled": screened["resampled"],
+                               "env_ids": list(cfg.sim.env_ids)}
+    else:
+        info["feasibility"] = {"screened": False}
     base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
     base.metrics = metrics.per_env()
+    if screened is not None:
+        base.metrics["feasible"] = screened["feasibility"].feasible.to(torch.float64)
     # The ultimate bound, fitted to the logged composite Lyapunov value (NaN without logging, and for diverged
     # environments: after divergence the controller goes on stepping on a frozen state).
     v = base.signal("lyapunov", "V") if "lyapunov" in base.signals else torch.zeros(0, B, dtype=torch.float64)
@@ -240,15 +328,21 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
 
 
 def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterGrid | None, i: int, t: float,
-                       reason: int, x: Tensor) -> dict:
+                       reason: int, x: Tensor, feasibility: Feasibility | None = None) -> dict:
     """What metrics.json keeps of environment ``i`` (batch position) diverging at ``t`` (s) in state ``x`` [12]: its
-    index, time, reason, state, uncertainty multipliers and the overrides that rerun it alone (with a grid: its
-    point, whose values the overrides set)."""
+    index, time, reason, state, uncertainty multipliers and structured errors, the overrides that rerun it alone
+    (with a grid: its point, whose values the overrides set) and, after the screen, whether it is a controller
+    failure (``"feasible": true``) or a vehicle the screen found untrimmable (``"infeasible_reason"``)."""
     env = ids[i]
     rerun = [f"sim.env_ids=[{env}]", "sim.batch_size=1"]
     record = {"env": env, "time_s": t, "reason": DIVERGENCE_REASONS[reason],
               "state": dict(zip(STATE_NAMES, x.double().tolist())),
-              "multipliers": {n: float(m[i]) for n, m in vehicle.multipliers.items()}}
+              "multipliers": {n: float(m[i]) for n, m in vehicle.multipliers.items()},
+              "structured_errors": {n: float(e[i]) for n, e in vehicle.errors.items()}}
+    if feasibility is not None:
+        record["feasible"] = bool(feasibility.feasible[i])
+        if not record["feasible"]:
+            record["infeasible_reason"] = feasibility.reasons[i]
     if grid is not None:
         g = grid.point(i)
         record["grid_point"] = g

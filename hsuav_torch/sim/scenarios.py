@@ -6,8 +6,15 @@ All commands stay inside what the default vehicle can fly at Mach 15 / 33.5 km (
 level trim alpha = 1.15 deg with delta_e = -9.5 deg, and alpha above ~2.6 deg cannot be trimmed with
 +-20 deg elevons (the c.g. lies 4.47 m aft of the moment reference centre).
 
+Two scenarios span the envelope so that the lumped uncertainty is not constant along a run: ``envelope``
+(attitude mode, alpha 1.5-3.0 deg, bank reversals and sideslip steps; for the take-off vehicle, which
+trims that range) and ``climb_turn`` (flight-path mode: a climb, a heading change with bank, sideslip
+steps). Every scenario's timing and amplitudes are our choices: the paper gives no initial condition,
+command, duration or uncertainty for its Figs. 1-7, only the gains.
+
 Each scenario's ``scenario.params`` have a schema, a dataclass (:class:`ManoeuvreParams`,
-:class:`PaperParams`, :class:`TurnParams`): an unknown name, a wrong type or a bad value raises
+:class:`EnvelopeParams`, :class:`PaperParams`, :class:`TurnParams`, :class:`ClimbTurnParams`): an unknown name,
+a wrong type or a bad value raises
 :class:`~hsuav_torch.errors.ConfigError` naming ``scenario.params.<name>`` when the scenario is built,
 before any simulation.
 """
@@ -22,8 +29,8 @@ from typing import Any, Callable, NamedTuple
 from ..errors import ConfigError
 from ..vehicle.trim import TrimResult
 
-__all__ = ["Scenario", "ScenarioType", "ManoeuvreParams", "PaperParams", "TurnParams", "SCENARIOS",
-           "parse_params", "validate_params", "get_scenario"]
+__all__ = ["Scenario", "ScenarioType", "ManoeuvreParams", "EnvelopeParams", "PaperParams", "TurnParams",
+           "ClimbTurnParams", "SCENARIOS", "parse_params", "validate_params", "get_scenario"]
 
 D = math.radians
 _PREFIX = "scenario.params"
@@ -88,6 +95,16 @@ def _step_list(name: str, v: Any, unit: str) -> list[list[float]]:
     return out
 
 
+def _interval(name: str, v: Any) -> list[float]:
+    """``v`` as [t0, t1] (s) with 0 <= t0 < t1."""
+    if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) != 2:
+        raise ConfigError(f"{_PREFIX}.{name}", v, "a [t0, t1] pair of times (s) with 0 <= t0 < t1")
+    t0, t1 = _time(f"{name}[0]", v[0]), _time(f"{name}[1]", v[1])
+    if not t1 > t0:
+        raise ConfigError(f"{_PREFIX}.{name}[1]", v[1], f"a time > {name}[0] = {t0:g} s")
+    return [t0, t1]
+
+
 def _ramp_times(p: PaperParams | TurnParams) -> None:
     """Check and convert ``p.ramp_start`` and ``p.ramp_end`` (s) in place: 0 <= ramp_start < ramp_end."""
     end = p.ramp_end
@@ -129,6 +146,10 @@ class ManoeuvreParams:
         period of that sine.
     mu_steps_deg : list of [t (s), mu (deg)] pairs, default [[4, 15], [12, -15], [20, 15], [26, 0]]
         bank-angle command, piecewise constant like ``alpha_steps_deg`` (absolute, not about trim).
+    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [] (beta = 0)
+        sideslip command, piecewise constant like ``mu_steps_deg``.
+    sine_start : float, s, >= 0, default 18.0
+        time the alpha sine starts.
 
     A wrong type or value raises :class:`~hsuav_torch.errors.ConfigError` naming ``scenario.params.<name>``.
     """
@@ -140,12 +161,48 @@ class ManoeuvreParams:
     sine_period: float = 5.0
     mu_steps_deg: list[list[float]] = field(
         default_factory=lambda: [[4.0, 15.0], [12.0, -15.0], [20.0, 15.0], [26.0, 0.0]])
+    beta_steps_deg: list[list[float]] = field(default_factory=list)
+    sine_start: float = 18.0
+    # alpha_steps_deg are about the nominal trim (False) or absolute angles of attack (True: EnvelopeParams).
+    absolute_alpha = False
 
     def __post_init__(self) -> None:
         self.alpha_steps_deg = _step_list("alpha_steps_deg", self.alpha_steps_deg, "deg")
         self.alpha_sine_deg = _number("alpha_sine_deg", self.alpha_sine_deg, "deg")
         self.sine_period = _positive("sine_period", self.sine_period, "s")
         self.mu_steps_deg = _step_list("mu_steps_deg", self.mu_steps_deg, "deg")
+        self.beta_steps_deg = _step_list("beta_steps_deg", self.beta_steps_deg, "deg")
+        self.sine_start = _time("sine_start", self.sine_start)
+
+
+@dataclass
+class EnvelopeParams(ManoeuvreParams):
+    """``scenario.params`` of scenario ``envelope`` (attitude mode): :class:`ManoeuvreParams` with absolute alpha.
+
+    Attributes
+    ----------
+    alpha_steps_deg : list of [t (s), alpha (deg)] pairs, default [[2, 1.5], [7, 3.0], [12, 2.25]]
+        ABSOLUTE angle-of-attack command (the nominal trim alpha before the first step), piecewise constant.
+    alpha_sine_deg : float, deg, default 0.75;  sine_period : float, s, default 6.0;  sine_start : s, default 18.0
+        a sine of that amplitude added from ``sine_start`` on, about the last step's 2.25 deg: 1.5-3.0 deg.
+    mu_steps_deg : default [[14, 10], [20, -10], [26, 0]], bank reversals (deg).
+    beta_steps_deg : default [[3, 0.5], [5, -0.5], [7, 0]], a sideslip doublet (deg) at low alpha.
+
+    The range, alpha 1.5-3.0 deg, is what the take-off vehicle (``vehicle=takeoff``) trims with +-20 deg of elevon
+    at Mach 15 (elevon -14.1 deg at 3.0 deg nominally), not the light one (2.6 deg at most): ``experiment=envelope``
+    selects the vehicle, the controller's alpha limits and the uncertainty together. The sideslip doublet flies at
+    low alpha and the bank reversals after the high-alpha hold, where the elevons have travel left for roll: a
+    first design with both at alpha = 3.25 deg saturated the elevons 8-23 % of the time and lost 3 of 8 uncertain
+    vehicles whatever the approximator (docs/results.md).
+    """
+
+    alpha_steps_deg: list[list[float]] = field(default_factory=lambda: [[2.0, 1.5], [7.0, 3.0], [12.0, 2.25]])
+    alpha_sine_deg: float = 0.75
+    sine_period: float = 6.0
+    mu_steps_deg: list[list[float]] = field(default_factory=lambda: [[14.0, 10.0], [20.0, -10.0], [26.0, 0.0]])
+    beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[3.0, 0.5], [5.0, -0.5], [7.0, 0.0]])
+    sine_start: float = 18.0
+    absolute_alpha = True
 
 
 @dataclass
@@ -194,41 +251,99 @@ class TurnParams:
         _ramp_times(self)
 
 
+@dataclass
+class ClimbTurnParams:
+    """``scenario.params`` of scenario ``climb_turn`` (flight-path mode: longitudinal and lateral-directional at once).
+
+    Attributes
+    ----------
+    gamma_final_deg : float, deg, default 0.75;  gamma_ramp : [t0, t1] (s), default [2, 14]
+        flight-path angle ramp 0 -> gamma_final_deg over [t0, t1], held after.
+    chi_final_deg : float, deg, default 1.0;  chi_ramp : [t0, t1] (s), default [5, 35]
+        heading ramp 0 -> chi_final_deg over [t0, t1] (about 20 deg of bank at Mach 15, DESIGN.md s. 3).
+    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [[18, 0.5], [22, -0.5], [26, 0]]
+        sideslip command, piecewise constant: a doublet while the vehicle climbs and turns.
+    """
+
+    gamma_final_deg: float = 0.75
+    gamma_ramp: list[float] = field(default_factory=lambda: [2.0, 14.0])
+    chi_final_deg: float = 1.0
+    chi_ramp: list[float] = field(default_factory=lambda: [5.0, 35.0])
+    beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[18.0, 0.5], [22.0, -0.5], [26.0, 0.0]])
+
+    def __post_init__(self) -> None:
+        self.gamma_final_deg = _number("gamma_final_deg", self.gamma_final_deg, "deg")
+        self.chi_final_deg = _number("chi_final_deg", self.chi_final_deg, "deg")
+        self.gamma_ramp = _interval("gamma_ramp", self.gamma_ramp)
+        self.chi_ramp = _interval("chi_ramp", self.chi_ramp)
+        self.beta_steps_deg = _step_list("beta_steps_deg", self.beta_steps_deg, "deg")
+
+
+def _pairs(steps: list[list[float]]) -> str:
+    """``[[t, v], ...]`` (deg) as words."""
+    return ", ".join(f"{v:g} deg at {t:g} s" for t, v in steps) or "none"
+
+
 def manoeuvre(p: ManoeuvreParams) -> Scenario:
-    """Attitude mode: alpha steps and a sine about trim, with bank reversals of +-15 deg."""
-    sine_t0 = 18.0
+    """Attitude mode: alpha steps and a sine (about trim, or absolute for :class:`EnvelopeParams`), bank reversals
+    and sideslip steps."""
 
     def commands(t: float, tr: TrimResult) -> dict[str, float]:
-        da = _steps(t, p.alpha_steps_deg)
-        if t >= sine_t0:
-            da += p.alpha_sine_deg * math.sin(2 * math.pi * (t - sine_t0) / p.sine_period)
-        return {"alpha_c": tr.alpha.item() + D(da), "beta_c": 0.0, "mu_c": D(_steps(t, p.mu_steps_deg)),
+        stepped = bool(p.alpha_steps_deg) and t >= p.alpha_steps_deg[0][0]
+        if p.absolute_alpha:  # the trim alpha before the first step, then the steps' absolute values
+            alpha_c = D(_steps(t, p.alpha_steps_deg)) if stepped else tr.alpha.item()
+        else:
+            alpha_c = tr.alpha.item() + D(_steps(t, p.alpha_steps_deg))
+        if t >= p.sine_start:
+            alpha_c += D(p.alpha_sine_deg) * math.sin(2 * math.pi * (t - p.sine_start) / p.sine_period)
+        return {"alpha_c": alpha_c, "beta_c": D(_steps(t, p.beta_steps_deg)), "mu_c": D(_steps(t, p.mu_steps_deg)),
                 "V_c": tr.x[0, 3].item()}
 
-    return Scenario("manoeuvre", "attitude", "alpha steps (+0.25, -0.25 deg about trim) and a 0.15 deg sine, "
-                    "bank reversals +-15 deg, beta = 0", commands)
+    name = "envelope" if p.absolute_alpha else "manoeuvre"
+    alpha = (f"alpha {_pairs(p.alpha_steps_deg)} (absolute; trim before)" if p.absolute_alpha else
+             f"alpha steps {_pairs(p.alpha_steps_deg)} about trim")
+    return Scenario(name, "attitude", f"{alpha}, a {p.alpha_sine_deg:g} deg sine of period {p.sine_period:g} s from "
+                    f"{p.sine_start:g} s; bank {_pairs(p.mu_steps_deg)}; sideslip {_pairs(p.beta_steps_deg)}",
+                    commands)
+
+
+def _flight_path(gamma: Callable[[float], float], chi: Callable[[float], float], beta: Callable[[float], float]
+                 ) -> Callable[[float, TrimResult], dict[str, float]]:
+    """Flight-path commands of functions t -> gamma, chi, beta (deg), the speed held at trim."""
+
+    def commands(t: float, tr: TrimResult) -> dict[str, float]:
+        return {"gamma_c": D(gamma(t)), "chi_c": D(chi(t)), "beta_c": D(beta(t)), "V_c": tr.x[0, 3].item()}
+
+    return commands
 
 
 def paper(p: PaperParams) -> Scenario:
-    """Flight-path mode, the paper's Figs. 1-7: track gamma (the paper's theta) with beta = 0, heading held."""
-
-    def commands(t: float, tr: TrimResult) -> dict[str, float]:
-        return {"gamma_c": D(_ramp(t, p.ramp_start, p.ramp_end, 0.0, p.gamma_final_deg)), "chi_c": 0.0,
-                "beta_c": 0.0, "V_c": tr.x[0, 3].item()}
-
-    return Scenario("paper", "flight_path", "gamma ramp 0 -> 1 deg over 15 s (1 g of extra lift gives only "
-                    "0.12 deg/s of path rate at Mach 15), heading held, beta = 0, speed held", commands)
+    """Flight-path mode in the spirit of the paper's Figs. 1-7 (which specify no command): a gamma (the paper's
+    theta) ramp with beta = 0, heading held."""
+    zero = lambda t: 0.0  # noqa: E731
+    return Scenario("paper", "flight_path", f"in the spirit of the paper's Figs. 1-7 (the paper specifies no initial "
+                    f"condition, command or duration; these are ours): gamma ramp 0 -> {p.gamma_final_deg:g} deg over "
+                    f"{p.ramp_start:g}-{p.ramp_end:g} s (1 g of extra lift gives only 0.12 deg/s of path rate at Mach "
+                    "15), heading held, beta = 0, speed held",
+                    _flight_path(lambda t: _ramp(t, p.ramp_start, p.ramp_end, 0.0, p.gamma_final_deg), zero, zero))
 
 
 def turn(p: TurnParams) -> Scenario:
     """Flight-path mode: a heading change in level flight (20 deg of bank turns only ~0.045 deg/s at Mach 15)."""
+    zero = lambda t: 0.0  # noqa: E731
+    return Scenario("turn", "flight_path", f"level turn: heading ramp 0 -> {p.chi_final_deg:g} deg over "
+                    f"{p.ramp_start:g}-{p.ramp_end:g} s (about 15 deg of bank for 1 deg in 30 s), gamma = 0, beta = 0",
+                    _flight_path(zero, lambda t: _ramp(t, p.ramp_start, p.ramp_end, 0.0, p.chi_final_deg), zero))
 
-    def commands(t: float, tr: TrimResult) -> dict[str, float]:
-        return {"gamma_c": 0.0, "chi_c": D(_ramp(t, p.ramp_start, p.ramp_end, 0.0, p.chi_final_deg)),
-                "beta_c": 0.0, "V_c": tr.x[0, 3].item()}
 
-    return Scenario("turn", "flight_path", "level turn: heading ramp 0 -> 1 deg over 30 s (about 15 deg of "
-                    "bank), gamma = 0, beta = 0", commands)
+def climb_turn(p: ClimbTurnParams) -> Scenario:
+    """Flight-path mode: a climb and a heading change with bank at once, and a sideslip doublet."""
+    return Scenario("climb_turn", "flight_path", f"climbing turn: gamma 0 -> {p.gamma_final_deg:g} deg over "
+                    f"{p.gamma_ramp[0]:g}-{p.gamma_ramp[1]:g} s, heading 0 -> {p.chi_final_deg:g} deg over "
+                    f"{p.chi_ramp[0]:g}-{p.chi_ramp[1]:g} s (banked), sideslip {_pairs(p.beta_steps_deg)}",
+                    _flight_path(lambda t: _ramp(t, *p.gamma_ramp, 0.0, p.gamma_final_deg),
+                                 lambda t: _ramp(t, *p.chi_ramp, 0.0, p.chi_final_deg),
+                                 lambda t: _steps(t, p.beta_steps_deg)))
 
 
 class ScenarioType(NamedTuple):
@@ -240,8 +355,10 @@ class ScenarioType(NamedTuple):
 
 SCENARIOS: dict[str, ScenarioType] = {
     "manoeuvre": ScenarioType(ManoeuvreParams, manoeuvre),
+    "envelope": ScenarioType(EnvelopeParams, manoeuvre),
     "paper": ScenarioType(PaperParams, paper),
     "turn": ScenarioType(TurnParams, turn),
+    "climb_turn": ScenarioType(ClimbTurnParams, climb_turn),
 }
 
 
@@ -252,7 +369,8 @@ def _entry(name: str) -> ScenarioType:
         raise ConfigError("scenario.name", name, f"one of {sorted(SCENARIOS)}") from None
 
 
-def parse_params(name: str, params: Mapping[str, Any] | None = None) -> ManoeuvreParams | PaperParams | TurnParams:
+def parse_params(name: str, params: Mapping[str, Any] | None = None
+                 ) -> ManoeuvreParams | PaperParams | TurnParams | ClimbTurnParams:
     """The parameters of scenario ``name`` as its params dataclass (e.g. :class:`ManoeuvreParams`).
 
     Parameters

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -19,7 +20,7 @@ from .atmosphere import G0, atmosphere
 from .presets import PRESETS, VehicleParams, get_preset
 from .propulsion import thrust_coefficient
 from .state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, in_form_of, named, stacked
-from .uncertainty import UncertaintySpec, sample_multipliers
+from .uncertainty import UncertaintySpec, coefficient_errors, sample_errors, sample_multipliers
 
 __all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
 
@@ -72,7 +73,8 @@ class WingedCone:
     Point-mass translational equations in wind axes and Euler's rotational equations in body axes
     (``shared/DESIGN.md`` s. 1), with the Keshmiri 2005 hypersonic aerodynamic fits, the Wang-Stengel
     thrust model and the US-1976 atmosphere. Each of the ``B`` environments carries its own
-    multiplicative uncertainty on every physical parameter and aerodynamic coefficient group.
+    multiplicative uncertainty on every physical parameter and aerodynamic coefficient group, and optionally the
+    structured errors of :data:`.uncertainty.STRUCTURED_ERRORS` (terms the nominal model lacks).
 
     State
     -----
@@ -153,6 +155,8 @@ class WingedCone:
         self.aero_corrections, self.gravity = aero_corrections, float(gravity)
         self.device, self.dtype = _checks.device("device", device), _checks.float_dtype("dtype", dtype)
         self.multipliers = sample_multipliers(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        # Structured errors (amplitudes [B] by name; empty without them: the plant then computes none).
+        self.errors = sample_errors(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
         k, v = self.multipliers, self.vehicle
         self.mass = v.mass * k["mass"]
         self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]
@@ -176,10 +180,27 @@ class WingedCone:
         out = object.__new__(WingedCone)
         out.__dict__.update(self.__dict__)
         out.multipliers = {n: m[index].reshape(-1) for n, m in self.multipliers.items()}
+        out.errors = {n: e[index].reshape(-1) for n, e in self.errors.items()}
         for name in ("mass", "ixx", "iyy", "izz", "x_cg", "validity_exits"):
             setattr(out, name, getattr(self, name)[index].reshape(-1).clone())
         out.batch_size = out.mass.shape[0]
         out._warned = False
+        return out
+
+    def converted(self, dtype: torch.dtype, clip: bool | None = None) -> "WingedCone":
+        """The same vehicle (same draws, corrections, disturbance) computing in ``dtype``; ``clip`` (if given) replaces
+        :attr:`AeroCorrections.clip` (trim runs Newton on an unclipped float64 copy). Shares nothing mutable."""
+        out = object.__new__(WingedCone)
+        out.__dict__.update(self.__dict__)
+        out.dtype = dtype
+        if clip is not None:
+            out.aero_corrections = dataclasses.replace(self.aero_corrections, clip=clip)
+        out.multipliers = {k: v.to(dtype) for k, v in self.multipliers.items()}
+        out.errors = {k: v.to(dtype) for k, v in self.errors.items()}
+        for name in ("mass", "ixx", "iyy", "izz", "x_cg"):
+            setattr(out, name, getattr(self, name).to(dtype))
+        if self.disturbance is not None:
+            out.disturbance = self.disturbance.to(dtype)
         return out
 
     def zeros_state(self) -> Tensor:
@@ -223,13 +244,18 @@ class WingedCone:
             g["Cm_control"] = g["Cm_control"] - blend * g["Cm_rudder_at_zero"]
         damp = g
         k = self.multipliers
-        out = {name: k[f"{name}_basic"] * g[f"{name}_basic"] + k[f"{name}_control"] * g[f"{name}_control"]
-               for name in _COEFFS}
         half_v = 0.5 / x.V
         pb, qc, rb = x.p * self.span * half_v, x.q * self.chord * half_v, x.r * self.span * half_v
+        added, control_factor = coefficient_errors(self.errors, x.alpha, x.beta, pb, qc, rb) if self.errors else ({}, None)
+        if control_factor is not None:
+            g = {**g, **{f"{n}_control": control_factor * g[f"{n}_control"] for n in ("Cl", "Cm", "Cn")}}
+        out = {name: k[f"{name}_basic"] * g[f"{name}_basic"] + k[f"{name}_control"] * g[f"{name}_control"]
+               for name in _COEFFS}
         out["Cl"] = out["Cl"] + k["Cl_damping"] * (damp["Clp"] * pb + damp["Clr"] * rb)
         out["Cm"] = out["Cm"] + k["Cm_damping"] * damp["Cmq"] * qc
         out["Cn"] = out["Cn"] + k["Cn_damping"] * (damp["Cnp"] * pb + damp["Cnr"] * rb)
+        for name, e in added.items():
+            out[name] = out[name] + e
         return out
 
     def forces_moments(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> dict[str, Tensor]:

@@ -1,4 +1,6 @@
-# Flight-path mode, the paper's Figs. 1-7: gamma (the paper's theta) ramp 0 -> 1 deg, heading held, beta = 0.
+# Flight-path mode IN THE SPIRIT of the paper's Figs. 1-7: the paper gives only its gains (k, sigma, eta), no
+# initial condition, command, duration or uncertainty; this gamma (the paper's theta) ramp 0 -> 1 deg, heading held,
+# beta = 0, is our choice. Nothing excites p, beta, r here: see climb_turn for lateral-directional tracking.
 name: paper
 mach: 15.0
 altitude: 33528.0
