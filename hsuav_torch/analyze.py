@@ -16,6 +16,7 @@ a condition that cannot be trimmed fails with what to change.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import sys
@@ -32,6 +33,9 @@ from omegaconf import DictConfig, OmegaConf
 from . import _checks
 from .analysis import (SWEEP_VARIABLES, LinearModel, ModeSet, approximation_table, import_control, linearize,
                        mode_summary, mode_table, modes, spread_table, sweep_modes, sweep_table)
+from .analysis.closed_loop_linear import (CHANNELS, adapted_approximators, linearize_closed_loop,
+                                          loop_margins, margins_sweep, margins_sweep_table, margins_table, slow_modes,
+                                          step_response_check)
 from .analysis.linearize import OUTPUTS
 from .experiment.config import UncertaintyConfig, VehicleConfig
 from .errors import ConfigError, HsuavError
@@ -40,11 +44,14 @@ from .vehicle import PRESETS, STATE_NAMES, ControlInput, UncertaintySpec, Vehicl
 from .vehicle import aero as _aero
 from .vehicle.atmosphere import H_MAX, H_MIN
 
-__all__ = ["AnalyzeConfig", "ConditionConfig", "SweepConfig", "analyze", "validate", "main", "CONF_DIR"]
+__all__ = ["AnalyzeConfig", "ConditionConfig", "SweepConfig", "ClosedLoopConfig", "analyze", "closed_loop_report",
+           "run_config", "validate", "main", "CONF_DIR"]
 
 log = logging.getLogger(__name__)
 CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 CONTROL_MODES = ("auto", "require", "off")
+REPORTS = ("modes", "closed_loop", "all")
+CLOSED_LOOP_WEIGHTS = ("init", "off", "adapted")
 
 
 @dataclass
@@ -70,12 +77,45 @@ class SweepConfig:
     uncertainty: bool = False
 
 
+def _default_sweeps() -> dict[str, list[float]]:
+    return {"k2": [5.0, 8.0, 11.0, 14.0, 20.0], "k3": [7.0, 10.0, 13.0, 16.0, 25.0],
+            "tau3": [0.005, 0.01, 0.02, 0.04, 0.06], "actuator_tau": [0.009, 0.018, 0.036, 0.054]}
+
+
+# closed_loop.sweep's names (no dots, so that a command line can add or drop one) -> the keys of margins_sweep
+SWEEP_NAMES = {"k2": "controller.k2", "k3": "controller.k3", "tau2": "controller.tau2", "tau3": "controller.tau3",
+               "actuator_tau": "actuator.tau"}
+
+
+@dataclass
+class ClosedLoopConfig:
+    """The closed-loop report (``report=closed_loop`` or ``all``; docs/analysis.md): the loop of ``hsuav-run``'s config
+    with the overrides ``run`` (e.g. ``[approximator=none, scenario=paper]``), the vehicle preset and the condition's
+    Mach and altitude (level flight), linearised over one controller period at the trim
+    (:func:`hsuav_torch.analysis.linearize_closed_loop`). ``weights``: ``init`` (the approximators' initial weights,
+    frozen), ``off`` (no approximator, no robust term) or ``adapted`` (the weights after ``adapt_s`` seconds of the
+    run's scenario, frozen; linearised at the trim even where it is no longer an equilibrium, its residual reported).
+    ``channels``: where the loop is broken for the margins. ``sweep``: name -> values, each swept alone (``k2``,
+    ``k3`` 1/s, ``tau2`` s (flight-path mode only), ``tau3`` s, ``actuator_tau`` s; ``+closed_loop.sweep.tau2=[...]``
+    adds one, ``~closed_loop.sweep.k2`` drops one). ``step_deg``: the alpha (attitude mode) or gamma (flight-path mode) command step of the
+    linear-against-nonlinear check, simulated for ``step_s`` seconds (0: no check)."""
+
+    run: list[str] = field(default_factory=list)
+    weights: str = "init"
+    adapt_s: float = 5.0
+    channels: list[str] = field(default_factory=lambda: ["delta_e", "delta_a", "delta_r", "throttle"])
+    sweep: dict[str, list[float]] = field(default_factory=_default_sweeps)
+    step_deg: float = 0.05
+    step_s: float = 3.0
+
+
 @dataclass
 class AnalyzeConfig:
     """The modes report. ``samples``: uncertain environments drawn (from ``seed``) when the ``uncertainty`` group
     has ranges or overrides (1 otherwise). ``outputs``: the rows of C and D in the exported models (state names
     and :data:`hsuav_torch.analysis.OUTPUTS`). ``control``: ``auto`` checks the python-control round trip when the
-    package is installed, ``require`` fails without it (``pip install -e .[analysis]``), ``off`` skips it."""
+    package is installed, ``require`` fails without it (``pip install -e .[analysis]``), ``off`` skips it.
+    ``report``: ``modes`` (the open-loop modes), ``closed_loop`` (:class:`ClosedLoopConfig`) or ``all``."""
 
     seed: int = 0
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -87,6 +127,8 @@ class AnalyzeConfig:
     control: str = "auto"
     figures: bool = True
     device: str = "cpu"
+    report: str = "modes"
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
 
 
 ConfigStore.instance().store(name="analyze_base", node=AnalyzeConfig)
@@ -136,6 +178,28 @@ def validate(cfg: AnalyzeConfig) -> None:
     if cfg.control not in CONTROL_MODES:
         raise ConfigError("control", cfg.control, f"one of {list(CONTROL_MODES)}")
     _checks.device("device", cfg.device)
+    if cfg.report not in REPORTS:
+        raise ConfigError("report", cfg.report, f"one of {list(REPORTS)}")
+    cl = cfg.closed_loop
+    if cl.weights not in CLOSED_LOOP_WEIGHTS:
+        raise ConfigError("closed_loop.weights", cl.weights, f"one of {list(CLOSED_LOOP_WEIGHTS)}")
+    if not _checks.is_real(cl.adapt_s, lambda v: v >= 0):
+        raise ConfigError("closed_loop.adapt_s", cl.adapt_s, "a duration >= 0 s")
+    if not cl.channels or any(c not in CHANNELS for c in cl.channels) or len(set(cl.channels)) != len(cl.channels):
+        raise ConfigError("closed_loop.channels", list(cl.channels), f"distinct names among {list(CHANNELS)}")
+    for key, values in cl.sweep.items():
+        if key not in SWEEP_NAMES:
+            raise ConfigError(f"closed_loop.sweep.{key}", list(values), f"a name among {list(SWEEP_NAMES)}")
+        if not values or not all(_checks.is_real(v, lambda x: x > 0) for v in values):
+            raise ConfigError(f"closed_loop.sweep.{key}", list(values), "a non-empty list of positive numbers")
+    if not _checks.is_real(cl.step_deg, lambda v: 0 <= abs(v) <= 0.5):
+        raise ConfigError("closed_loop.step_deg", cl.step_deg, "a small command step in deg, |value| <= 0.5")
+    if not _checks.is_real(cl.step_s, lambda v: 0 <= v <= 60):
+        raise ConfigError("closed_loop.step_s", cl.step_s, "a duration in [0, 60] s")
+    if cfg.report != "modes" and (c.gamma_deg != 0 or c.bank_deg != 0):
+        raise ConfigError("condition.gamma_deg" if c.gamma_deg != 0 else "condition.bank_deg",
+                          c.gamma_deg if c.gamma_deg != 0 else c.bank_deg,
+                          "0 with report=closed_loop: the closed loop is linearised at a level trim")
     # the uncertainty group: UncertaintySpec checks names, ranges and overrides, with their keys
     _uncertainty(cfg)
 
@@ -175,11 +239,24 @@ def _condition_text(cond: dict) -> str:
 
 
 def analyze(cfg: AnalyzeConfig | DictConfig, out_dir: Path | None = None) -> dict:
-    """Run the modes report of ``cfg``; write its files under ``out_dir`` (None: write nothing) and return the
-    modes.json content, with the markdown report under ``"markdown"``."""
+    """Run the report of ``cfg`` (``report``: modes, closed_loop or all); write its files under ``out_dir`` (None:
+    write nothing) and return the modes.json (closed_loop.json) content, with the markdown report under
+    ``"markdown"``."""
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_object(cfg)
     validate(cfg)
+    if cfg.report == "closed_loop":
+        return closed_loop_report(cfg, out_dir)
+    summary = _modes_report(cfg, out_dir)
+    if cfg.report == "all":
+        closed = closed_loop_report(cfg, out_dir)
+        summary["closed_loop"] = {k: v for k, v in closed.items() if k != "markdown"}
+        summary["markdown"] += "\n\n" + closed["markdown"]
+    return summary
+
+
+def _modes_report(cfg: AnalyzeConfig, out_dir: Path | None) -> dict:
+    """The open-loop modes report of a validated ``cfg`` (:func:`analyze` with ``report=modes``)."""
     cond = _condition(cfg)
     spec = _uncertainty(cfg)
     uncertain = bool(spec.ranges) or bool(spec.overrides)
@@ -289,6 +366,108 @@ def _write(out_dir: Path, cfg: AnalyzeConfig, summary: dict, markdown: str, nomi
         for name, fig in figs.items():
             write_atomic(fig_dir / f"{name}.png", lambda tmp, f=fig: f.savefig(tmp, format="png", dpi=120))
             plt.close(fig)
+
+def run_config(cfg: AnalyzeConfig):
+    """The :class:`~hsuav_torch.experiment.config.ExperimentConfig` of the closed-loop report: ``hsuav-run``'s config
+    composed with ``closed_loop.run``, the vehicle preset and the condition's Mach and altitude (the user's overrides
+    last, so that they win)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from .experiment.app import CONF_DIR as _run_conf  # noqa: F401 - registers the run's schema (base_config)
+    from .experiment.simulation import as_experiment_config
+    overrides = [f"vehicle.preset={cfg.vehicle.preset}", f"vehicle.aero_corrections={cfg.vehicle.aero_corrections}",
+                 f"scenario.mach={float(cfg.condition.mach)}", f"scenario.altitude={float(cfg.condition.altitude)}",
+                 *cfg.closed_loop.run]
+    try:
+        if GlobalHydra.instance().is_initialized():  # inside the Hydra app: its search path holds CONF_DIR
+            composed = compose("config", overrides=overrides)
+        else:
+            with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+                composed = compose("config", overrides=overrides)
+    except Exception as err:  # hydra's override and missing-option errors name the override
+        raise ConfigError("closed_loop.run", list(cfg.closed_loop.run),
+                          f"overrides of hsuav-run's config ({str(err).splitlines()[0]})") from None
+    return as_experiment_config(composed)
+
+
+def closed_loop_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
+    """The closed-loop report of a validated ``cfg``: the linear model's slow eigenvalues, the margins table, the
+    sweeps and the step-response check; writes closed_loop.md, closed_loop.json, closed_loop_model.npz under
+    ``out_dir`` (None: nothing) and returns the json content with the markdown under ``"markdown"``."""
+    cl = cfg.closed_loop
+    run = run_config(cfg)
+    weights: str | dict = cl.weights
+    if cl.weights == "adapted":
+        weights = adapted_approximators(run, cl.adapt_s)
+    model = linearize_closed_loop(run, weights=weights, check_equilibrium=cl.weights != "adapted")
+    margins = loop_margins(model, list(cl.channels))
+    modes_ = slow_modes(model, 6)
+    ev = model.eigenvalues()[0]
+    what = {"init": "the approximators' initial weights, frozen (robust terms on)",
+            "off": "no approximator and no robust term (the nominal DSC)",
+            "adapted": f"the weights after {cl.adapt_s:g} s of the scenario, frozen"}[cl.weights]
+    c = run.controller
+    md = [f"# Closed loop, linearised: vehicle {cfg.vehicle.preset}, {_condition_text(_condition(cfg))}", "",
+          f"Mode {model.mode} (scenario {run.scenario.name}), approximators {run.approximator.name}: {what}. "
+          f"k1 = {c.k1:g}, k2 = {c.k2:g}, k3 = {c.k3:g} 1/s, tau2 = {c.tau2:g}, tau3 = {c.tau3:g} s, actuator tau = "
+          f"{run.actuator.tau:g} s. Discrete time, dt = {model.dt:g} s; {len(model.state_names)} states. "
+          f"Largest residual |F(s0) - s0| = {float(model.residual.abs().max()):.2e}.", "",
+          f"Spectral radius max |z| = {float(ev.abs().max()):.9f}; the eigenvalues nearest the unit circle:", "",
+          "| z | \|z\| − 1 | s = ln z / dt [1/s] | states (participation) |", "|---|---|---|---|"]
+    for m in modes_:
+        md.append(f"| {m['z'].real:.8f}{m['z'].imag:+.2e}j | {m['abs'] - 1:+.3e} | {m['s'].real:.4g}{m['s'].imag:+.4g}j | "
+                  + ", ".join(f"{n} {p:.2f}" for n, p in m["states"]) + " |")
+    md += ["", "## Loop-at-a-time margins at the actuator inputs", "", margins_table(margins), ""]
+    sweeps = {}
+    for name, values in cl.sweep.items():
+        key = SWEEP_NAMES[name]
+        if key == "controller.tau2" and model.mode != "flight_path":
+            md += [f"(sweep of {key} skipped: tau2 acts in flight-path mode only)", ""]
+            continue
+        rows = margins_sweep(run, key, list(values), weights=weights if cl.weights != "adapted" else "init",
+                             channels=list(cl.channels))
+        sweeps[key] = rows
+        md += [f"## Sweep of {key}", "", margins_sweep_table(rows, key), ""]
+        md += [f"* {key} = {r['value']:g}: {r['error']}" for r in rows if "error" in r]
+    step = None
+    if cl.step_s > 0 and cl.step_deg != 0 and cl.weights != "adapted":
+        command = "alpha_c" if model.mode == "attitude" else "gamma_c"
+        outs = ("alpha", "q", "V", "delta_e_cmd") + (("gamma",) if model.mode == "flight_path" else ())
+        chk = step_response_check(run, model, command, math.radians(cl.step_deg), cl.step_s, outs)
+        step = {"command": command, "step_deg": cl.step_deg, "duration_s": cl.step_s, "error": chk.error,
+                "peak": chk.peak}
+        md += [f"## Step response: linear model against the nonlinear loop ({command} + {cl.step_deg:g}°, "
+               f"{cl.step_s:g} s)", "", "| output | peak \|nonlinear\| | max \|nonlinear − linear\| | ratio |",
+               "|---|---|---|---|"]
+        md += [f"| {o} | {chk.peak[o]:.4g} | {chk.error[o]:.3g} | {chk.error[o] / chk.peak[o]:.2e} |"
+               for o in outs if chk.peak[o] > 0]
+        md.append("")
+    markdown = "\n".join(md)
+
+    def mdict(m):
+        return {k: (v if not isinstance(v, float) or math.isfinite(v) else str(v)) for k, v in
+                dataclasses.asdict(m).items()}
+
+    summary = {"mode": model.mode, "weights": cl.weights, "dt": model.dt, "states": list(model.state_names),
+               "spectral_radius": float(ev.abs().max()),
+               "eigenvalues": {"re": ev.real.tolist(), "im": ev.imag.tolist()},
+               "margins": {k: mdict(m) for k, m in margins.items()},
+               "sweeps": {k: [{**{a: b for a, b in r.items() if a != "margins"},
+                               **({"margins": {c: mdict(m) for c, m in r["margins"].items()}} if "margins" in r else {})}
+                              for r in rows] for k, rows in sweeps.items()},
+               "step_check": step, "run_overrides": list(cl.run)}
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_json(out_dir / "closed_loop.json", summary)
+        write_atomic(out_dir / "closed_loop.md", lambda tmp: tmp.write_text(markdown + "\n"))
+
+        def savez(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **model.to_numpy())
+        write_atomic(out_dir / "closed_loop_model.npz", savez)
+    summary["markdown"] = markdown
+    return summary
 
 
 class AnalyzeError(CompactHydraException):

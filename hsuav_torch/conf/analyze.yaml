@@ -1,5 +1,6 @@
 # The open-loop modes report: `python -m hsuav_torch.analyze` (hsuav-analyze). Schema: hsuav_torch.analyze.AnalyzeConfig.
 # Reuses the vehicle and uncertainty groups of hsuav-run, e.g. `hsuav-analyze vehicle=takeoff uncertainty=moderate`.
+# report=closed_loop linearises hsuav-run's closed loop (its config with closed_loop.run overrides) at the trim.
 defaults:
   - analyze_base
   - vehicle: light
@@ -30,6 +31,8 @@ hydra:
         hsuav-analyze sweep.variable=altitude 'sweep.values=[25000,30000,33528,40000]' sweep.against=alpha
         hsuav-analyze vehicle=light_cg_at_mrc sweep.variable=none
         hsuav-analyze control=require                         fail unless python-control is installed
+        hsuav-analyze report=closed_loop                      the closed loop linearised: eigenvalues, margins, sweeps
+        hsuav-analyze report=closed_loop 'closed_loop.run=["scenario=paper"]' closed_loop.weights=off
       'hsuav-analyze --cfg job' prints the resolved config; docs/analysis.md explains the method and the tables.
     template: |-
       ${hydra.help.header}
@@ -43,6 +46,9 @@ hydra:
       == Keys ==
         samples (64), seed (0), condition.{mach, altitude, gamma_deg, bank_deg},
         sweep.{variable: mach|altitude|gamma_deg|bank_deg|none, values, against: value|alpha, uncertainty},
-        outputs (rows of C, D), control (auto|require|off), figures, device
+        outputs (rows of C, D), control (auto|require|off), figures, device,
+        report (modes|closed_loop|all),
+        closed_loop.{run: hsuav-run overrides, weights: init|off|adapted, adapt_s, channels,
+                     sweep: {k2|k3|tau2|tau3|actuator_tau: [values]}, step_deg, step_s}
 
       ${hydra.help.footer}
