@@ -40,9 +40,11 @@ F(s0) - s0 is reported) unless ``check_equilibrium=False``.
 Margins at the actuator inputs, loop at a time: with channel i broken and the others closed, the loop transfer from
 the actuator input i back to the controller's command i is L_i(z) = -C_i (zI - A + B_i C_i)^-1 B_i (the minus sign
 makes the actual positive connection a negative-feedback loop 1/(1 + L_i), python-control's convention).
-:func:`loop_margins` reads python-control's :func:`control.stability_margins` (every crossing): the gain margins
-above and below 1 (the broken loop of an unstable airframe is open-loop unstable, so it has a lower gain margin),
-the smallest phase margin, the delay margin min_i PM_i / w_gc,i (s) and the stability (vector) margin min |1 + L|.
+:func:`loop_margins` evaluates L_i exactly on a dense frequency grid (python-control's ``stability_margins`` is
+ill-conditioned on these models: see its docstring): the gain margins above and below 1 from the eigenvalues of the
+loop with its gain scaled (the broken loop of an unstable airframe is open-loop unstable, so it has a lower gain
+margin), the phase margin at the loop's crossover, the delay margin min_i PM_i / w_gc,i (s) and the stability
+(vector) margin min |1 + L|.
 """
 
 from __future__ import annotations
