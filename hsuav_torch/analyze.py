@@ -210,7 +210,7 @@ def _uncertainty(cfg: AnalyzeConfig) -> UncertaintySpec:
         overrides = {int(k): dict(v) for k, v in u.overrides.items()}
     except ValueError:
         raise ConfigError("uncertainty.overrides", dict(u.overrides), "environment indices as keys") from None
-    return UncertaintySpec(dict(u.ranges), u.distribution, overrides)
+    return UncertaintySpec(dict(u.ranges), u.distribution, overrides, dict(u.errors))
 
 
 def _condition(cfg: AnalyzeConfig) -> dict:

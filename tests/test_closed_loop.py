@@ -10,8 +10,6 @@ import torch
 from hsuav_torch.approximators import APPROXIMATORS
 from hsuav_torch.experiment.config import ExperimentConfig
 from hsuav_torch.experiment.simulation import simulate
-from hsuav_torch.vehicle import UncertaintySpec, WingedCone, trim
-from hsuav_torch.vehicle.trim import pitch_trim_elevon
 
 MODERATE = {"aero": 0.2, "mass": 0.1, "inertia": 0.1}
 
@@ -38,26 +36,17 @@ def monte_carlo(shared_cache):
     return lambda kind: shared_cache(f"monte_carlo_{kind}", lambda: simulate(_cfg(kind)).metrics)
 
 
-def _pitch_trimmable(cfg: ExperimentConfig, margin_deg: float = 3.0) -> torch.Tensor:
-    """[B] bool: the sampled vehicle can be pitch-trimmed over the manoeuvre's commanded alpha range (nominal trim
-    +-0.25 deg) with at least ``margin_deg`` of elevon left before the 20 deg limit, for the transients."""
-    plant = WingedCone(cfg.vehicle.preset, cfg.sim.batch_size, UncertaintySpec(dict(cfg.uncertainty.ranges)), cfg.seed)
-    a0 = trim(plant.nominal(1)).alpha.item()
-    de = pitch_trim_elevon(plant, torch.tensor([a0 - math.radians(0.25), a0 + math.radians(0.25)], dtype=torch.float64))
-    return (de.abs().amax(1) <= math.radians(cfg.actuator.max_deflection_deg - margin_deg))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(APPROXIMATORS))
 def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
-    """Every vehicle of the set with control authority to spare (pitch-trimmable over the commands with 3 deg of the
-    20 deg of elevon left for the transients) stays inside tight bounds. Seed 0's 32 draws hold three without it:
-    environment 26 (Cm_control x 0.84, Cm_basic x 1.10) needs 19.6 deg of elevon to hold the +0.25 deg step and
-    departs with every approximator; 12 and 19 need 18.2 and 17.8 deg and depart without approximation (none) and
-    with the fully tuned RBF. Screening such vehicles before a run is part of the comparison work (feasibility)."""
+    """Every vehicle the feasibility screen passes (pitch-trimmable over the commands with 3 deg of the 20 deg of
+    elevon left for the transients, the default sim.feasibility.margin_deg) stays inside tight bounds. Seed 0's 32
+    draws hold three it flags: environment 26 (Cm_control x 0.84, Cm_basic x 1.10) needs 19.7 deg of elevon to hold
+    the +0.25 deg step and departs with every approximator; 12 and 19 need 18.3 and 17.9 deg and depart without
+    approximation (none) and with the fully tuned RBF."""
     m = monte_carlo(kind)
-    ok = _pitch_trimmable(_cfg(kind))
-    assert int((~ok).sum()) <= 3
+    ok = m["feasible"] > 0.5
+    assert (~ok).nonzero().flatten().tolist() == [12, 19, 26]
     assert m["diverged"][ok].sum().item() == 0
     assert float(m["alpha_max_abs_deg"][ok].max()) < 0.5  # commands step by 0.25 deg
     assert float(m["mu_max_abs_deg"][ok].max()) < 2.0  # bank reversals of 30 deg
@@ -68,7 +57,7 @@ def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mlp", "rbf"])
 def test_neural_approximators_reduce_alpha_error(monte_carlo, kind: str) -> None:
-    ok = _pitch_trimmable(_cfg(kind))
+    ok = monte_carlo(kind)["feasible"] > 0.5
     assert monte_carlo(kind)["alpha_rms_deg"][ok].mean() < monte_carlo("none")["alpha_rms_deg"][ok].mean()
 
 

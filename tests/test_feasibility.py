@@ -101,14 +101,15 @@ def test_the_objective_averages_feasible_environments() -> None:
 
 
 def test_resample_replaces_infeasible_vehicles_with_feasible_ones() -> None:
-    """uncertainty=moderate, seed 0: environment 26 of 64 needs -19.7 deg of elevon at the manoeuvre's top alpha.
+    """uncertainty=moderate, seed 0: environment 26 of 64 needs -19.7 deg of elevon at the manoeuvre's top alpha, the
+    only one of environments 10-41 beyond 19 deg (a 1 deg margin).
     Resampling flies the next index past the batch in its place, and that vehicle is what env_ids=[its index] is.
     The screen reads the commands of the run's duration only: the alpha step is moved to t = 0."""
     cfg = {"uncertainty": {"ranges": {"aero": 0.2, "mass": 0.1, "inertia": 0.1}}, "approximator": {"name": "none"},
            "scenario": {"params": {"alpha_steps_deg": [[0.0, 0.25]]}},  # the top alpha within the short run
            "sim": {"batch_size": 32, "env_ids": list(range(10, 42)), "duration": 0.02, "log_dt": 0.0,
-                   "approximation_metrics": False, "feasibility": {"infeasible": "resample"}}}
-    kept = H.simulate({**cfg, "sim": {**cfg["sim"], "feasibility": {"infeasible": "keep"}}})
+                   "approximation_metrics": False, "feasibility": {"infeasible": "resample", "margin_deg": 1.0}}}
+    kept = H.simulate({**cfg, "sim": {**cfg["sim"], "feasibility": {"infeasible": "keep", "margin_deg": 1.0}}})
     assert kept.metrics["feasible"].tolist().count(0.0) == 1 and kept.metrics["feasible"][16] == 0.0  # env 26
     result = H.simulate(cfg)
     f = result.info["feasibility"]

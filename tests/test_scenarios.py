@@ -42,16 +42,17 @@ DEFAULTS = [
     ("turn", 1.0, {"gamma_c": 0.0, "chi_c": 0.0, "beta_c": 0.0, "V_c": V_TRIM}),
     ("turn", 17.0, {"gamma_c": 0.0, "chi_c": 0.5, "beta_c": 0.0, "V_c": V_TRIM}),
     ("turn", 32.0, {"gamma_c": 0.0, "chi_c": 1.0, "beta_c": 0.0, "V_c": V_TRIM}),
-    # envelope: absolute alpha 1.5 (2 s), 3.0 (7 s), 2.25 (12 s) deg, sine 0.75 deg / 6 s from 18 s, beta doublet
-    # 0.5 / -0.5 deg at 3 / 5 s, bank 10 / -10 / 0 deg at 14 / 20 / 26 s
+    # envelope: absolute alpha 1.5 (2 s), 3.0 (7 s), 2.25 (12 s) deg, sine 0.75 deg / 6 s from 22 s, beta doublet
+    # 0.5 / -0.5 deg at 3 / 5 s, bank 10 / -10 / 0 deg at 13 / 17 / 21 s
     ("envelope", 1.0, {"alpha_c": TRIM_DEG, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
     ("envelope", 2.0, {"alpha_c": 1.5, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
     ("envelope", 3.5, {"alpha_c": 1.5, "beta_c": 0.5, "mu_c": 0.0, "V_c": V_TRIM}),
     ("envelope", 5.5, {"alpha_c": 1.5, "beta_c": -0.5, "mu_c": 0.0, "V_c": V_TRIM}),
     ("envelope", 9.0, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
-    ("envelope", 15.0, {"alpha_c": 2.25, "beta_c": 0.0, "mu_c": 10.0, "V_c": V_TRIM}),
-    ("envelope", 19.5, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 10.0, "V_c": V_TRIM}),
-    ("envelope", 29.0, {"alpha_c": 2.25 + 0.75 * math.sin(2 * math.pi * 11.0 / 6.0), "beta_c": 0.0, "mu_c": 0.0,
+    ("envelope", 14.0, {"alpha_c": 2.25, "beta_c": 0.0, "mu_c": 10.0, "V_c": V_TRIM}),
+    ("envelope", 18.0, {"alpha_c": 2.25, "beta_c": 0.0, "mu_c": -10.0, "V_c": V_TRIM}),
+    ("envelope", 23.5, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
+    ("envelope", 29.0, {"alpha_c": 2.25 + 0.75 * math.sin(2 * math.pi * 7.0 / 6.0), "beta_c": 0.0, "mu_c": 0.0,
                         "V_c": V_TRIM}),
     # climb_turn: gamma 0 -> 0.75 deg over 2-14 s, chi 0 -> 1 deg over 5-35 s, beta doublet 0.5 / -0.5 at 18 / 22 s
     ("climb_turn", 8.0, {"gamma_c": 0.375, "chi_c": 0.1, "beta_c": 0.0, "V_c": V_TRIM}),

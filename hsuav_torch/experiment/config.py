@@ -109,7 +109,10 @@ class FeasibilityConfig:
     # statistics and the objective); "resample" replaces it by the next environment indices past the batch's
     # (sim.env_ids records the ones flown) until a feasible one is found.
     infeasible: str = "keep"
-    margin_deg: float = 1.0  # deg of each surface's travel left for manoeuvring beyond the trim
+    # deg of each surface's travel left beyond the trim for the transients: a +-15 deg bank reversal of the manoeuvre
+    # uses up to ~7-10 deg of differential elevon for a moment (nominal vehicle: peak |delta_a| 9.9 deg), so a
+    # vehicle that needs more than 17 of its 20 deg for pitch trim has little left (docs/results.md).
+    margin_deg: float = 3.0
     max_resample_rounds: int = 20
 
 

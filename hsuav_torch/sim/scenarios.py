@@ -183,25 +183,25 @@ class EnvelopeParams(ManoeuvreParams):
     ----------
     alpha_steps_deg : list of [t (s), alpha (deg)] pairs, default [[2, 1.5], [7, 3.0], [12, 2.25]]
         ABSOLUTE angle-of-attack command (the nominal trim alpha before the first step), piecewise constant.
-    alpha_sine_deg : float, deg, default 0.75;  sine_period : float, s, default 6.0;  sine_start : s, default 18.0
+    alpha_sine_deg : float, deg, default 0.75;  sine_period : float, s, default 6.0;  sine_start : s, default 22.0
         a sine of that amplitude added from ``sine_start`` on, about the last step's 2.25 deg: 1.5-3.0 deg.
-    mu_steps_deg : default [[14, 10], [20, -10], [26, 0]], bank reversals (deg).
-    beta_steps_deg : default [[3, 0.5], [5, -0.5], [7, 0]], a sideslip doublet (deg) at low alpha.
+    mu_steps_deg : default [[13, 10], [17, -10], [21, 0]], bank reversals (deg) at alpha = 2.25 deg.
+    beta_steps_deg : default [[3, 0.5], [5, -0.5], [7, 0]], a sideslip doublet (deg) at alpha = 1.5 deg.
 
     The range, alpha 1.5-3.0 deg, is what the take-off vehicle (``vehicle=takeoff``) trims with +-20 deg of elevon
     at Mach 15 (elevon -14.1 deg at 3.0 deg nominally), not the light one (2.6 deg at most): ``experiment=envelope``
-    selects the vehicle, the controller's alpha limits and the uncertainty together. The sideslip doublet flies at
-    low alpha and the bank reversals after the high-alpha hold, where the elevons have travel left for roll: a
-    first design with both at alpha = 3.25 deg saturated the elevons 8-23 % of the time and lost 3 of 8 uncertain
-    vehicles whatever the approximator (docs/results.md).
+    selects the vehicle, the controller's alpha limits and the uncertainty together. The sideslip doublet and the
+    bank reversals fly where the elevons have travel left for roll (a reversal needs ~5 deg of differential elevon
+    on top of the pitch trim): designs with them at alpha = 3-3.25 deg saturated one elevon in the reversal and lost
+    2-5 of 8 uncertain vehicles whatever the approximator (docs/results.md).
     """
 
     alpha_steps_deg: list[list[float]] = field(default_factory=lambda: [[2.0, 1.5], [7.0, 3.0], [12.0, 2.25]])
     alpha_sine_deg: float = 0.75
     sine_period: float = 6.0
-    mu_steps_deg: list[list[float]] = field(default_factory=lambda: [[14.0, 10.0], [20.0, -10.0], [26.0, 0.0]])
+    mu_steps_deg: list[list[float]] = field(default_factory=lambda: [[13.0, 10.0], [17.0, -10.0], [21.0, 0.0]])
     beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[3.0, 0.5], [5.0, -0.5], [7.0, 0.0]])
-    sine_start: float = 18.0
+    sine_start: float = 22.0
     absolute_alpha = True
 
 
