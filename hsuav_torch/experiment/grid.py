@@ -184,6 +184,8 @@ def point_result(result: SimResult, grid: ParameterGrid, g: int) -> SimResult:
     info = {k: v for k, v in result.info.items() if k != "grid"}
     info["divergences"] = [d for d in result.info["divergences"] if d.get("grid_point") == g]
     info["fit_range_exit_steps"] = result.info["fit_range_exit_steps"][grid.rows(grid.total_batch_size, g)]
+    if "env_ids" in info:
+        info["env_ids"] = info["env_ids"][grid.rows(grid.total_batch_size, g)]
     if "reasons" in info.get("feasibility", {}):
         rows = grid.rows(grid.total_batch_size, g)
         info["feasibility"] = {**info["feasibility"], **{k: info["feasibility"][k][rows] for k in ("reasons", "envs")}}

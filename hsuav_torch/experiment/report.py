@@ -27,7 +27,8 @@ def summarize(result: SimResult, n_envs: int) -> dict:
     Feasibility (:mod:`hsuav_torch.sim.feasibility`): ``n_infeasible`` and ``infeasible`` (``[{"env", "reason"}]``)
     are the environments the screen found untrimmable over the scenario's commands; ``n_failures`` counts the
     controller failures, the divergences of feasible environments, ``n_diverged`` every divergence; ``feasibility``
-    the screen's conditions, margin and resampled environments (``{"screened": false}`` without the screen).
+    the screen's conditions, margin and resampled environments (``{"screened": false}`` without the screen);
+    ``env_ids`` the environment index of each entry of ``per_env`` (what pairs the same vehicles across runs).
     """
     m = result.metrics
     diverged = m["diverged"] > 0.5
@@ -66,5 +67,6 @@ def summarize(result: SimResult, n_envs: int) -> dict:
         "trim": result.info["trim"],
         "scenario_description": result.info["scenario"],
         "fit_range_exit_envs": int((result.info["fit_range_exit_steps"] > 0).sum()),
+        "env_ids": [int(e) for e in result.info.get("env_ids", range(n_envs))],  # per_env's environment indices
         "per_env": {k: [None if not math.isfinite(x) else x for x in v.double().tolist()] for k, v in m.items()},
     }

@@ -299,7 +299,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     info = {"wall_time_s": wall, "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
-            "scenario": scenario.description, "mode": scenario.mode, "divergences": records,
+            "scenario": scenario.description, "mode": scenario.mode, "divergences": records, "env_ids": list(ids),
             "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": metrics.channels}
     if grid is not None:
         info["grid"] = grid
