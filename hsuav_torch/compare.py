@@ -1,21 +1,36 @@
-"""Aggregate a Hydra sweep into a comparison table and figure.
+"""Aggregate a Hydra sweep into a comparison table, paired differences against a baseline, and a figure.
 
-    python -m hsuav_torch.compare runs/multirun/<date>/<time> [--by KEY ...] [--complete-only] [--out DIR]
+    python -m hsuav_torch.compare runs/multirun/<date>/<time> [--by KEY ...] [--baseline KEY=VALUE]
+        [--complete-only] [--out DIR]
 
 Every job directory holding a ``metrics.json`` is one run, and every point of a job's parameter grid
-(``grid=...``, metrics.json's ``grid.points``) is one run with the point's values as overrides. Runs are grouped by the overridden
-config values that differ between jobs (seed excluded), or by the ``--by`` keys (e.g.
-``approximator`` or ``ablation``; an overridden key or a key of metrics.json's ``config``). Per group
-and metric it reports mean +- std over seeds *and* environments of the per-environment values of the
-valid environments - feasible (metrics.json's ``per_env.feasible``, from the feasibility screen) and not
-diverged; null or non-finite values count as missing -, the number of runs, environments, infeasible
-environments, controller failures (divergences of feasible environments) and partial runs (``"partial":
-true``: interrupted or stopped early; pooled with the complete ones, with a warning, unless
-``--complete-only`` leaves them out).
-Jobs without a usable metrics.json (none, truncated, missing keys) are reported as failed, with their
-error. Outputs: ``comparison.md``, ``comparison.csv``, ``comparison.png`` in ``--out`` (default: the
-sweep directory). Exit status: 0, 1 when a job failed, 2 when nothing was found or a ``--by`` key
-exists in no run.
+(``grid=...``, metrics.json's ``grid.points``) is one run with the point's values as overrides. Runs are grouped by
+the overridden config values that differ between jobs (seed excluded), or by the ``--by`` keys (e.g.
+``approximator`` or ``ablation``; an overridden key or a key of metrics.json's ``config``).
+
+Per group and metric it reports the mean over the valid environments - feasible (metrics.json's
+``per_env.feasible``, from the feasibility screen) and not diverged; null or non-finite values count as missing -
+of every run, and its spread across seeds: the standard deviation (ddof = 1) of the per-seed means (the seed of a
+run: its grid point's values, its overrides, metrics.json's ``config.seed`` or ``seed``; n/a with one seed). The
+pooled per-environment standard deviation (ddof = 1, every valid environment of every seed) is in the CSV as
+``<metric>_pooled_env_std``. Counted: runs, seeds, environments, infeasible environments, controller failures
+(divergences of feasible environments) and partial runs (``"partial": true``: interrupted or stopped early; pooled
+with the complete ones, with a warning, unless ``--complete-only`` leaves them out).
+
+``--baseline KEY=VALUE`` (KEY a grouping key) compares every other group with the baseline group that has the same
+values of the other grouping keys, over the same vehicles: runs are matched by seed (and, where a seed has several
+runs, by their other overrides), environments by index (metrics.json's ``env_ids``; by position, with a warning,
+where a file has none), and a pair counts where the environment is valid in both runs and the metric finite in both.
+Per metric: the mean paired difference (group - baseline), its 95 % confidence half-width (Student t with n - 1
+degrees of freedom over the n paired differences, the vehicles taken as independent), the per-seed mean
+differences and the number of vehicles where the group is lower.
+
+Metrics whose every value is round-off (|value| < ``ROUND_OFF`` in the metric's unit, e.g. the sideslip and bank
+errors of a purely longitudinal scenario) are left out of the box plots and the paired table, and the markdown
+says so. Jobs without a usable metrics.json (none, truncated, missing keys) are reported as failed, with their
+error. Outputs: ``comparison.md``, ``comparison.csv``, ``comparison.png`` and, with ``--baseline``,
+``comparison_paired.csv`` in ``--out`` (default: the sweep directory). Exit status: 0, 1 when a job failed, 2 when
+nothing was found, a ``--by`` key exists in no run, or the baseline matches no group.
 """
 
 from __future__ import annotations
@@ -33,15 +48,23 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .errors import ArgumentError
 from .experiment.figures import plot_comparison
 
-__all__ = ["collect", "aggregate", "available_keys", "write_outputs", "main"]
+__all__ = ["collect", "aggregate", "available_keys", "run_seed", "baseline_error", "paired_differences",
+           "t_quantile", "round_off_metrics", "write_outputs", "main", "ROUND_OFF"]
 
 METRICS = ("alpha_rms_deg", "beta_rms_deg", "mu_rms_deg", "gamma_rms_deg", "chi_rms_deg", "V_rms",
            "alpha_max_abs_deg", "effort_rms_deg", "rate_rms_deg_s", "saturation_fraction", "delta3_rms_deg_s2",
            "n3_error_rms_deg_s2", "n3_error_ratio", "delta2_rms_deg_s", "n2_error_rms_deg_s", "n2_error_ratio")
 _IGNORED = {"seed", "sim.device", "sim.progress", "hydra.launcher.n_jobs"}
 _MISSING = "?"  # the label value of a --by key that a run does not have
+# A metric whose every value is below this (in its own unit: deg, deg/s, m/s, a fraction) carries no information:
+# the sideslip and bank errors of a purely longitudinal scenario are ~1e-18 deg, float64 round-off of zero.
+ROUND_OFF = 1e-9
+# The table's first header cell says what its metric cells hold.
+_GROUP_HEADER = "group (metrics: mean ± std across seeds of the per-seed means)"
+BOX_METRICS = ("alpha_rms_deg", "beta_rms_deg", "mu_rms_deg", "gamma_rms_deg", "effort_rms_deg")
 
 
 def _overrides(job: Path) -> dict[str, str]:
@@ -128,10 +151,15 @@ def _grid_points(job: Path, overrides: dict[str, str], metrics: dict) -> list[di
                 node = node.setdefault(part, {})
             node[name] = value
         ov = {k: v for k, v in overrides.items() if not k.startswith("grid.")}
-        ov.update({k: f"{v:g}" for k, v in values.items()})
+        ov.update({k: _text(v) for k, v in values.items()})
         runs.append({"dir": job, "overrides": ov, "grid_point": point.get("label"),
                      "metrics": {**point, "config": config, "seed": metrics.get("seed")}})
     return runs
+
+
+def _text(v: Any) -> str:
+    """A grid value as an override writes it: an int (a seed) in full, a float in its shortest form."""
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _config_keys(node: Any, prefix: str = "") -> set[str]:
@@ -165,6 +193,13 @@ def _flags(per_env: dict, name: str, n: int, default: bool) -> list[bool]:
     return [bool(v) if isinstance(v, (int, float)) else default for v in vals] + [default] * (n - len(vals))
 
 
+def _valid_flags(metrics: dict) -> list[bool]:
+    """Per entry of ``per_env``: whether the environment is valid (feasible and not diverged)."""
+    per_env, n = metrics["per_env"], metrics["n_envs"]
+    diverged, feasible = _flags(per_env, "diverged", n, False), _flags(per_env, "feasible", n, True)
+    return [f and not d for d, f in zip(diverged, feasible)]
+
+
 def _valid_values(vals: Any, valid: list[bool]) -> list[float]:
     """The finite entries of a per-environment list whose environment is valid (feasible and not diverged)."""
     if not isinstance(vals, list):
@@ -173,19 +208,58 @@ def _valid_values(vals: Any, valid: list[bool]) -> list[float]:
             if isinstance(v, (int, float)) and math.isfinite(v) and (i >= len(valid) or valid[i])]
 
 
-def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str], dict[str, dict]]:
-    """(group keys, {group label: {"runs", "n_envs", "n_infeasible", "n_failures", "partial", metric: per-env array}}).
+def _value(vals: Any, i: int) -> float | None:
+    """Entry ``i`` of a per-environment list when it is a finite number, else None (missing)."""
+    if not isinstance(vals, list) or i >= len(vals):
+        return None
+    v = vals[i]
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
 
-    ``n_failures`` counts the divergences of feasible environments, ``partial`` the group's partial runs; a metric's
-    array holds the finite values of the valid environments (feasible, not diverged) of every run of the group
-    (null entries left out).
+
+def run_seed(run: dict) -> str:
+    """The seed a run flew, as text: its ``seed`` override (a grid point's values are among its overrides),
+    metrics.json's ``config.seed`` or ``seed``, in this order (``?`` where none says)."""
+    if "seed" in run["overrides"]:
+        return run["overrides"]["seed"]
+    config = run["metrics"].get("config")
+    for v in (config.get("seed") if isinstance(config, dict) else None, run["metrics"].get("seed")):
+        if v is not None:
+            return _text(v)
+    return _MISSING
+
+
+def _seed_order(seed: str) -> tuple:
+    return (0, int(seed), "") if seed.isdigit() else (1, 0, seed)
+
+
+def _group_values(run: dict, keys: list[str]) -> dict[str, str]:
+    """The run's value of each grouping key: its override, else metrics.json's config value (``?`` without one)."""
+    return {k: run["overrides"].get(k, _config_value(run["metrics"], k)) for k in keys}
+
+
+def _label(values: dict[str, str]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in values.items()) or "all"
+
+
+def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str], dict[str, dict]]:
+    """(group keys, {group label: group}).
+
+    A group has ``values`` (its value of each group key), ``runs``, ``seeds`` (the number of distinct seeds, see
+    :func:`run_seed`), ``n_envs``, ``n_infeasible``, ``n_failures`` (divergences of feasible environments),
+    ``partial`` (its partial runs), per metric an array of the finite values of the valid environments (feasible, not
+    diverged) of every run of the group (null entries left out), and ``seed_means``: per metric ``{seed: mean over
+    that seed's valid environments}`` (seeds without a value left out).
     """
     keys = _group_keys(runs, by)
     groups: dict[str, dict] = {}
+    by_seed: dict[str, dict[str, dict[str, list[float]]]] = {}
     for r in runs:
-        label = ", ".join(f"{k}={r['overrides'].get(k, _config_value(r['metrics'], k))}" for k in keys) or "all"
-        g = groups.setdefault(label, {"runs": 0, "n_envs": 0, "n_infeasible": 0, "n_failures": 0, "partial": 0,
-                                      **{m: [] for m in METRICS}})
+        values = _group_values(r, keys)
+        label = _label(values)
+        g = groups.setdefault(label, {"values": values, "runs": 0, "n_envs": 0, "n_infeasible": 0, "n_failures": 0,
+                                      "partial": 0, **{m: [] for m in METRICS}})
+        seeds = by_seed.setdefault(label, {})
+        per_seed = seeds.setdefault(run_seed(r), {m: [] for m in METRICS})
         m = r["metrics"]
         per_env = m["per_env"]
         n = m["n_envs"]
@@ -197,8 +271,14 @@ def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str],
         g["partial"] += int(m["partial"])
         valid = [f and not d for d, f in zip(diverged, feasible)]
         for name in METRICS:
-            g[name].extend(_valid_values(per_env.get(name), valid))
-    for g in groups.values():
+            v = _valid_values(per_env.get(name), valid)
+            g[name].extend(v)
+            per_seed[name].extend(v)
+    for label, g in groups.items():
+        g["seeds"] = len(by_seed[label])
+        g["seed_means"] = {name: {s: float(np.mean(v[name])) for s, v in sorted(by_seed[label].items(),
+                                                                                key=lambda kv: _seed_order(kv[0]))
+                                  if v[name]} for name in METRICS}
         for name in METRICS:
             g[name] = np.asarray(g[name], dtype=float)
     return keys, groups
@@ -213,10 +293,264 @@ def _config_value(metrics: dict, key: str) -> str:
     return str(node.get("name", node) if isinstance(node, dict) else node)
 
 
-def _fmt(v: np.ndarray) -> str:
+def _seed_std(means: dict[str, float]) -> float:
+    """The standard deviation (ddof = 1) of per-seed means; NaN with fewer than two seeds."""
+    return float(np.std(list(means.values()), ddof=1)) if len(means) > 1 else math.nan
+
+
+def _pooled_std(v: np.ndarray) -> float:
+    """The standard deviation (ddof = 1) of every valid environment of every seed, pooled; NaN below two values."""
+    return float(v.std(ddof=1)) if v.size > 1 else math.nan
+
+
+def round_off_metrics(groups: dict[str, dict], metrics: list[str] | tuple[str, ...]) -> list[str]:
+    """The metrics among ``metrics`` that have values and whose every value in every group is below ``ROUND_OFF`` in
+    magnitude (float round-off of zero: nothing to compare)."""
+    out = []
+    for m in metrics:
+        vals = [g[m] for g in groups.values() if g[m].size]
+        if vals and all(np.all(np.abs(v) < ROUND_OFF) for v in vals):
+            out.append(m)
+    return out
+
+
+# Student's t quantile without scipy: the regularised incomplete beta function by its continued fraction (modified
+# Lentz; Press et al., Numerical Recipes, 3rd ed., 6.4, `betacf`), the t distribution's tail from it
+# (P(T > t) = I_{df/(df+t^2)}(df/2, 1/2) / 2, Abramowitz & Stegun 26.5.27 / 26.7.1), inverted by bisection.
+def _betacf(a: float, b: float, x: float) -> float:
+    tiny, eps = 1e-300, 1e-15
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 1000):
+        m2 = 2 * m
+        for aa in (m * (b - m) * x / ((qam + m2) * (a + m2)), -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))):
+            d = 1.0 + aa * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + aa / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < eps:
+            break
+    return h
+
+
+def _betainc(a: float, b: float, x: float) -> float:
+    """The regularised incomplete beta function I_x(a, b), 0 <= x <= 1."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def _t_upper_tail(t: float, df: float) -> float:
+    """P(T > t) for t >= 0, T Student-t with ``df`` degrees of freedom."""
+    return 0.5 * _betainc(df / 2.0, 0.5, df / (df + t * t))
+
+
+def t_quantile(p: float, df: float) -> float:
+    """The ``p`` quantile of Student's t distribution with ``df`` degrees of freedom (0.5 <= p < 1, df > 0), e.g.
+    ``t_quantile(0.975, n - 1)`` for a two-sided 95 % confidence interval of a mean of n values. Relative accuracy
+    ~1e-12 (bisection on the tail)."""
+    if not (isinstance(p, (int, float)) and 0.5 <= p < 1.0):
+        raise ArgumentError("p", repr(p), "a probability in [0.5, 1)")
+    if not (isinstance(df, (int, float)) and math.isfinite(df) and df > 0):
+        raise ArgumentError("df", repr(df), "a finite number of degrees of freedom > 0")
+    tail = 1.0 - p
+    lo, hi = 0.0, 1.0
+    while _t_upper_tail(hi, df) > tail:
+        lo, hi = hi, 2.0 * hi
+    while hi - lo > 1e-13 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _t_upper_tail(mid, df) > tail else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _matches(value: str, wanted: str) -> bool:
+    """A group's value equals a --baseline value: as text, or as numbers (``11`` and ``11.0``)."""
+    if value == wanted:
+        return True
+    try:
+        return float(value) == float(wanted)
+    except ValueError:
+        return False
+
+
+def baseline_error(baseline: str, keys: list[str], groups: dict[str, dict]) -> str:
+    """Why ``baseline`` (``KEY=VALUE``) names no group ("" when it names one): the message names the value, the
+    grouping keys and the groups that exist."""
+    key, sep, wanted = baseline.partition("=")
+    listing = f"the groups (by {', '.join(keys) or '-'}): {'; '.join(groups)}"
+    if not sep or not key or not wanted:
+        example = next(iter(groups)).split(", ")[0]
+        return f"--baseline {baseline!r}: expected KEY=VALUE, e.g. --baseline {example}; {listing}"
+    if key not in keys:
+        return (f"--baseline {baseline}: {key} is not a grouping key (grouped by {', '.join(keys) or '-'}; --by "
+                f"{' '.join([*keys, key])} groups by it too); {listing}")
+    values = sorted({g["values"][key] for g in groups.values()})
+    if not any(_matches(v, wanted) for v in values):
+        close = difflib.get_close_matches(wanted, values, n=3)
+        hint = f" (did you mean {', '.join(f'{key}={c}' for c in close)}?)" if close else ""
+        return (f"--baseline {baseline} matches no group{hint}: {key} takes the values {', '.join(values)}; "
+                f"{listing}")
+    return ""
+
+
+def _env_ids(metrics: dict) -> list[int] | None:
+    """metrics.json's ``env_ids`` (the environment index of each per_env entry), None where absent or unusable."""
+    ids = metrics.get("env_ids")
+    if (not isinstance(ids, list) or len(ids) != metrics["n_envs"] or len(set(ids)) != len(ids)
+            or not all(isinstance(e, int) and not isinstance(e, bool) for e in ids)):
+        return None
+    return ids
+
+
+def _match_key(run: dict, key: str, full: bool) -> tuple:
+    """What pairs a run with a baseline run: its seed, and with ``full`` its other overrides (all but ``key``)."""
+    seed = run_seed(run)
+    if not full:
+        return (seed,)
+    return seed, tuple(sorted((k, v) for k, v in run["overrides"].items() if k != key and k not in _IGNORED))
+
+
+def _pair_runs(group: list[dict], base: list[dict], key: str) -> tuple[list[tuple[dict, dict]], list[str]]:
+    """(pairs (run, baseline run), notes on the runs left unpaired): matched by seed; where a seed has several runs
+    on either side, by seed and the other overrides; a run pairs only with a unique partner."""
+    pairs, notes = [], []
+    for r in group:
+        seed = run_seed(r)
+        full = sum(run_seed(x) == seed for x in group) > 1 or sum(run_seed(x) == seed for x in base) > 1
+        k = _match_key(r, key, full)
+        mates = [b for b in base if _match_key(b, key, full) == k]
+        twins = [x for x in group if _match_key(x, key, full) == k]
+        if len(mates) == 1 and len(twins) == 1:
+            pairs.append((r, mates[0]))
+        else:
+            why = "no baseline run of its seed" if not mates else (
+                f"{len(twins)} runs of the group and {len(mates)} baseline runs share its seed and overrides")
+            notes.append(f"unpaired {_job(r)}: {why}")
+    return pairs, notes
+
+
+def _pair_entries(run: dict, base: dict) -> tuple[list[tuple[int, int]], str]:
+    """(per_env positions (in run, in baseline run) of the same vehicles, a note): by ``env_ids``; by position, with
+    a note, where either file has none."""
+    ids, base_ids = _env_ids(run["metrics"]), _env_ids(base["metrics"])
+    if ids is None or base_ids is None:
+        without = " and ".join(_job(x) for x, i in ((run, ids), (base, base_ids)) if i is None)
+        n = min(run["metrics"]["n_envs"], base["metrics"]["n_envs"])
+        return [(i, i) for i in range(n)], (f"{without} without usable env_ids (metrics.json written before they were "
+                                             f"recorded?): {n} environments paired by position")
+    where = {e: i for i, e in enumerate(base_ids)}
+    return [(i, where[e]) for i, e in enumerate(ids) if e in where], ""
+
+
+def _paired_stats(samples: list[tuple[str, float, float]]) -> dict:
+    """Statistics of paired samples (seed, group value, baseline value): ``pairs``, ``seeds``, ``group_mean``,
+    ``baseline_mean``, ``mean_diff`` (group - baseline), ``std_diff`` (ddof = 1), ``t`` (the 0.975 quantile of
+    Student's t with pairs - 1 degrees of freedom), ``half_width`` (t std_diff / sqrt(pairs), the 95 % confidence
+    half-width of mean_diff), ``n_lower`` (pairs where the group is lower) and ``per_seed`` ({seed: mean
+    difference}); NaN where there are too few pairs."""
+    n = len(samples)
+    d = np.array([g - b for _, g, b in samples], dtype=float)
+    per_seed: dict[str, list[float]] = {}
+    for (s, _, _), x in zip(samples, d):
+        per_seed.setdefault(s, []).append(float(x))
+    std = float(d.std(ddof=1)) if n > 1 else math.nan
+    t = t_quantile(0.975, n - 1) if n > 1 else math.nan
+    return {"pairs": n, "seeds": len(per_seed),
+            "group_mean": float(np.mean([g for _, g, _ in samples])) if n else math.nan,
+            "baseline_mean": float(np.mean([b for _, _, b in samples])) if n else math.nan,
+            "mean_diff": float(d.mean()) if n else math.nan, "std_diff": std, "t": t,
+            "half_width": t * std / math.sqrt(n) if n > 1 else math.nan, "n_lower": int((d < 0).sum()),
+            "per_seed": {s: float(np.mean(v)) for s, v in sorted(per_seed.items(), key=lambda kv: _seed_order(kv[0]))}}
+
+
+def paired_differences(runs: list[dict], keys: list[str], baseline: str) -> dict:
+    """Paired differences of every group against the baseline group over the same vehicles.
+
+    Parameters
+    ----------
+    runs : the runs aggregated (:func:`collect`)
+    keys : the grouping keys (:func:`aggregate`'s first result)
+    baseline : ``KEY=VALUE``, KEY one of ``keys``; each group is compared with the baseline group that has the same
+        values of the other keys
+
+    Returns
+    -------
+    dict
+        ``baseline`` (the argument), ``key``, ``comparisons``: one per group with a baseline group, ``{"group",
+        "baseline", "runs" (runs paired), "seeds", "vehicles" (environments in both runs), "valid_pairs" (valid in
+        both), "partial" (whether a paired run is partial), "metrics": {metric: :func:`_paired_stats`}}``, and
+        ``notes`` (groups without a baseline group, unpaired runs, files paired by position).
+
+    Raises
+    ------
+    ArgumentError
+        when ``baseline`` names no group (the message lists the groups).
+    """
+    labels: dict[str, dict[str, str]] = {}
+    members: dict[str, list[dict]] = {}
+    for r in runs:
+        values = _group_values(r, keys)
+        labels[_label(values)] = values
+        members.setdefault(_label(values), []).append(r)
+    error = baseline_error(baseline, keys, {label: {"values": v} for label, v in labels.items()})
+    if error:
+        raise ArgumentError("baseline", baseline, f"KEY=VALUE naming a group ({error})")
+    key, _, wanted = baseline.partition("=")
+    rest = {label: tuple((k, v) for k, v in values.items() if k != key) for label, values in labels.items()}
+    base_of = {rest[label]: label for label, values in labels.items() if _matches(values[key], wanted)}
+    comparisons, notes = [], []
+    for label, values in labels.items():
+        if _matches(values[key], wanted):
+            continue
+        base = base_of.get(rest[label])
+        if base is None:
+            notes.append(f"{label}: no baseline group with {key}={wanted}, {_label(dict(rest[label]))}")
+            continue
+        run_pairs, run_notes = _pair_runs(members[label], members[base], key)
+        notes += run_notes
+        samples: dict[str, list[tuple[str, float, float]]] = {m: [] for m in METRICS}
+        vehicles = valid_pairs = 0
+        for r, b in run_pairs:
+            entries, note = _pair_entries(r, b)
+            if note:
+                notes.append(note)
+            seed = run_seed(r)
+            valid, base_valid = _valid_flags(r["metrics"]), _valid_flags(b["metrics"])
+            vehicles += len(entries)
+            for i, j in entries:
+                if not (valid[i] and base_valid[j]):  # infeasible or diverged in either run: no pair
+                    continue
+                valid_pairs += 1
+                for m in METRICS:
+                    x, y = _value(r["metrics"]["per_env"].get(m), i), _value(b["metrics"]["per_env"].get(m), j)
+                    if x is not None and y is not None:
+                        samples[m].append((seed, x, y))
+        comparisons.append({"group": label, "baseline": base, "runs": len(run_pairs),
+                            "seeds": len({run_seed(r) for r, _ in run_pairs}), "vehicles": vehicles,
+                            "valid_pairs": valid_pairs, "partial": any(x["metrics"]["partial"] for p in run_pairs
+                                                                        for x in p),
+                            "metrics": {m: _paired_stats(s) for m, s in samples.items() if s}})
+    return {"baseline": baseline, "key": key, "comparisons": comparisons, "notes": notes}
+
+
+def _num(x: float, digits: int = 4) -> str:
+    return "n/a" if math.isnan(x) else f"{x:.{digits}g}"
+
+
+def _fmt(g: dict, m: str) -> str:
+    """A table cell: the mean over the group's valid environments ± the std (ddof = 1) of its per-seed means."""
+    v = g[m]
     if v.size == 0:
         return "n/a"
-    return f"{v.mean():.4g} ± {v.std():.2g}"
+    return f"{v.mean():.4g} ± {_num(_seed_std(g['seed_means'][m]), 2)}"
 
 
 def _job(r: dict) -> str:
@@ -230,27 +564,77 @@ def _partial_note(m: dict) -> str:
     return f"{how} at t = {t:.4g} s" if isinstance(t, (int, float)) and not isinstance(t, bool) else how
 
 
-def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict], out: Path,
-                  partial: list[dict] | None = None, partial_left_out: bool = False) -> str:
-    """Write comparison.md, comparison.csv and comparison.png; returns the markdown.
 
-    ``partial`` lists the partial runs (named in the markdown), ``partial_left_out`` says whether
-    ``groups`` was aggregated without them (``--complete-only``) or with them.
+def _paired_markdown(paired: dict, metrics: list[str], round_off: list[str]) -> list[str]:
+    """The markdown section of the paired differences (``paired``: :func:`paired_differences`)."""
+    md = ["", f"## Paired differences against {paired['baseline']}", "",
+          "Each table: group - baseline over the same vehicles: runs matched by seed (and by the other grouping keys), "
+          "environments by index (`env_ids`), a pair where the vehicle is valid in both runs (feasible, not "
+          "diverged) and the metric finite in both. mean difference ± the 95 % confidence half-width, Student t "
+          "with pairs - 1 degrees of freedom over the paired differences (the vehicles taken as independent; "
+          "the per-seed mean differences show how much the seeds move it); group lower: the pairs where the group's "
+          "value is below the baseline's."]
+    if round_off:
+        md += ["", f"Left out (round-off, see above): {', '.join(round_off)}."]
+    if not paired["comparisons"]:
+        md += ["", "No group to compare with the baseline."]
+    for c in paired["comparisons"]:
+        partial = "; partial runs among them (other horizons; --complete-only leaves them out)" if c["partial"] else ""
+        md += ["", f"### {c['group']} - {c['baseline']}", "",
+               f"{c['runs']} runs paired ({c['seeds']} seeds); {c['vehicles']} vehicles in both runs, "
+               f"{c['valid_pairs']} valid in both ({c['vehicles'] - c['valid_pairs']} infeasible or diverged in "
+               f"either run left out){partial}.", "",
+               "| metric | pairs | baseline mean | group mean | mean difference ± 95 % CI | per-seed mean differences "
+               "(seed: value) | group lower |", "|---|---|---|---|---|---|---|"]
+        for m in metrics:
+            s = c["metrics"].get(m)
+            if s is None or m in round_off:
+                continue
+            seeds = "; ".join(f"{k}: {v:.3g}" for k, v in s["per_seed"].items())
+            md.append(f"| {m} | {s['pairs']} | {_num(s['baseline_mean'])} | {_num(s['group_mean'])} | "
+                      f"{_num(s['mean_diff'])} ± {_num(s['half_width'], 2)} | {seeds} | {s['n_lower']}/{s['pairs']} |")
+    if paired["notes"]:
+        md += ["", f"Notes on the pairing ({len(paired['notes'])}):", ""]
+        md += [f"- {n}" for n in paired["notes"]]
+    return md
+
+
+def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict], out: Path,
+                  partial: list[dict] | None = None, partial_left_out: bool = False,
+                  paired: dict | None = None) -> str:
+    """Write comparison.md, comparison.csv, comparison.png and, with ``paired``, comparison_paired.csv; returns
+    the markdown.
+
+    ``partial`` lists the partial runs (named in the markdown), ``partial_left_out`` says whether ``groups`` was
+    aggregated without them (``--complete-only``) or with them; ``paired`` is :func:`paired_differences`' result.
+    A comparison.png or comparison_paired.csv of an earlier call that this one does not write is removed.
     """
     out.mkdir(parents=True, exist_ok=True)
     shown = [m for m in METRICS if any(g[m].size for g in groups.values())]
-    head = ["group", "runs", "envs", "infeasible", "failures", "partial", *shown]
+    round_off = round_off_metrics(groups, shown)
+    head = [_GROUP_HEADER, "runs", "seeds", "envs", "infeasible", "failures", "partial", *shown]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     rows = []
     for label, g in groups.items():
-        counts = [g["runs"], g["n_envs"], g["n_infeasible"], g["n_failures"], g["partial"]]
-        lines.append("| " + " | ".join([label, *map(str, counts), *(_fmt(g[m]) for m in shown)]) + " |")
-        rows.append([label, *counts,
-                     *(x for m in shown for x in ((g[m].mean(), g[m].std()) if g[m].size else (math.nan, math.nan)))])
+        counts = [g["runs"], g["seeds"], g["n_envs"], g["n_infeasible"], g["n_failures"], g["partial"]]
+        lines.append("| " + " | ".join([label, *map(str, counts), *(_fmt(g, m) for m in shown)]) + " |")
+        rows.append([label, *counts, *(x for m in shown for x in (
+            g[m].mean() if g[m].size else math.nan, _seed_std(g["seed_means"][m]), len(g["seed_means"][m]),
+            _pooled_std(g[m]), g[m].size))])
     scope = "complete runs only" if partial_left_out else "partial runs included"
-    md = [f"Grouped by: {', '.join(keys) or '-'}; mean ± std over seeds and environments (valid environments: "
-          f"feasible and not diverged; {scope}). infeasible: vehicles the feasibility screen found untrimmable over "
-          "the scenario's commands; failures: controller failures, divergences of feasible vehicles.", "", *lines]
+    md = [f"Grouped by: {', '.join(keys) or '-'}. Each metric: mean over the valid environments (feasible and not "
+          f"diverged; {scope}) of every run of the group ± the standard deviation (ddof = 1) across seeds of the "
+          "per-seed means (n/a: one seed); comparison.csv also has the pooled per-environment standard deviation "
+          "(`<metric>_pooled_env_std`, ddof = 1 over every valid environment of every seed). infeasible: vehicles "
+          "the feasibility screen found untrimmable over the scenario's commands; failures: controller failures, "
+          "divergences of feasible vehicles.", "", *lines]
+    box = [m for m in BOX_METRICS if m in shown and m not in round_off]
+    if round_off:
+        md += ["", f"Round-off metrics (every value |value| < {ROUND_OFF:g} in the metric's unit: zero up to float "
+               f"round-off, e.g. the sideslip and bank errors of a purely longitudinal scenario), left out of the box "
+               f"plots (comparison.png) and the paired differences: {', '.join(round_off)}."]
+    if paired is not None:
+        md += _paired_markdown(paired, shown, round_off)
     if partial:
         title = "left out of the statistics" if partial_left_out else "pooled in the statistics above"
         md += ["", f"Partial runs ({len(partial)}, {title}):", ""]
@@ -262,22 +646,39 @@ def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict]
     (out / "comparison.md").write_text(text)
     with open(out / "comparison.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["group", "runs", "envs", "infeasible", "failures", "partial",
-                    *(f"{m}_{s}" for m in shown for s in ("mean", "std"))])
+        w.writerow(["group", "runs", "seeds", "envs", "infeasible", "failures", "partial",
+                    *(f"{m}_{s}" for m in shown for s in ("mean", "seed_std", "n_seeds", "pooled_env_std", "n_envs"))])
         w.writerows(rows)
-    box = [m for m in ("alpha_rms_deg", "beta_rms_deg", "mu_rms_deg", "gamma_rms_deg", "effort_rms_deg") if m in shown]
+    if paired is not None:
+        with open(out / "comparison_paired.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["group", "baseline", "metric", "pairs", "seeds", "baseline_mean", "group_mean",
+                        "mean_diff", "ci95_half_width", "t_0975", "std_diff", "n_lower", "per_seed_mean_diff",
+                        "round_off"])
+            for c in paired["comparisons"]:
+                for m, s in c["metrics"].items():
+                    w.writerow([c["group"], c["baseline"], m, s["pairs"], s["seeds"], s["baseline_mean"],
+                                s["group_mean"], s["mean_diff"], s["half_width"], s["t"], s["std_diff"], s["n_lower"],
+                                ";".join(f"{k}:{v!r}" for k, v in s["per_seed"].items()), int(m in round_off)])
+    else:
+        (out / "comparison_paired.csv").unlink(missing_ok=True)
     if box:
         plot_comparison({k: {m: g[m] for m in box} for k, g in groups.items()}, box, out / "comparison.png",
-                        title="per-environment metrics over seeds and environments")
+                        title="per-environment metrics, valid environments of every seed")
+    else:
+        (out / "comparison.png").unlink(missing_ok=True)
     return text
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (1 when a job failed, 2 when nothing was found
-    or a ``--by`` key exists in no run)."""
+    """Command-line entry point; returns the exit status (1 when a job failed, 2 when nothing was found, a ``--by``
+    key exists in no run, or ``--baseline`` names no group)."""
     p = argparse.ArgumentParser(prog="python -m hsuav_torch.compare", description=__doc__.split("\n\n")[0])
     p.add_argument("sweep", type=Path, help="a multirun directory, e.g. runs/multirun/2026-12-14/12-00-00")
     p.add_argument("--by", nargs="*", help="config keys to group by (default: the swept keys except seed)")
+    p.add_argument("--baseline", metavar="KEY=VALUE",
+                   help="paired differences of every other group against this one over the same vehicles, e.g. "
+                        "approximator=bias (KEY a grouping key)")
     p.add_argument("--complete-only", action="store_true",
                    help="leave partial runs (interrupted or stopped early) out of the statistics")
     p.add_argument("--out", type=Path, help="output directory (default: the sweep directory)")
@@ -312,7 +713,16 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     keys, groups = aggregate(used, a.by)
-    print(write_outputs(keys, groups, failures, a.out or a.sweep, partial, a.complete_only))
+    paired = None
+    if a.baseline is not None:
+        error = baseline_error(a.baseline, keys, groups)
+        if error:
+            print(f"compare: {error}", file=sys.stderr)
+            return 2
+        paired = paired_differences(used, keys, a.baseline)
+        for note in paired["notes"]:
+            print(f"compare: warning: {note}", file=sys.stderr)
+    print(write_outputs(keys, groups, failures, a.out or a.sweep, partial, a.complete_only, paired))
     return 1 if failures else 0
 
 
