@@ -83,6 +83,8 @@ def test_custom_scalars_overlay_command_reference_actual_and_group_w3(run_dir: P
     assert list(alpha) == ["x2c/alpha", "x2d/alpha", "x/alpha"]
     w3 = [t for title, c in charts.items() if title.startswith("W3 output") for t in c.multiline.tag]
     assert len(w3) == 3  # one chart per output of W3, each a regex over its 8 hidden-unit weights
+    assert [t for t in charts if t.startswith("W3 output")] == [
+        f"W3 output {j} ({c}): one line per hidden unit, w<unit>_{j} (environment 0)" for j, c in enumerate("pqr")]
     tags = acc.Tags()["scalars"]
     assert sum(1 for t in tags if re.match(w3[0], t)) == 8
     [band] = charts["z2 alpha [deg]: batch p05, p50, p95"].margin.series
@@ -202,7 +204,7 @@ def test_a_terminal_shows_a_progress_bar_per_job_of_a_sweep(tmp_path: Path) -> N
 
 def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path: Path, monkeypatch) -> None:
     """Figures of a batch draw the 5-95 % band of the environments; a channel that is round-off is drawn as zero with
-    a note, not as a 1e-15 signal; Fig. 7 has a legend per output."""
+    a note, not as a 1e-15 signal; Fig. 7 has a panel per output, a line and a legend entry per hidden unit."""
     import matplotlib
 
     import hsuav_torch as H
@@ -217,6 +219,7 @@ def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path
 
     def keep(fig, path):
         drawn[path.stem] = fig.axes[0]
+        drawn[f"{path.stem}_figure"] = fig
         return real_finish(fig, path)
 
     monkeypatch.setattr(figures, "_finish", keep)
@@ -225,7 +228,13 @@ def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path
     assert any(isinstance(c, matplotlib.collections.PolyCollection) for c in alpha.collections)  # the band
     assert "5-95 % of the 4 environments" in [t.get_text() for t in alpha.get_legend().get_texts()]
     assert beta.get_ylim() == (-1.0, 1.0) and any("numerically zero" in t.get_text() for t in beta.texts)
-    assert [t.get_text() for t in w3.get_legend().get_texts()] == [f"output {c} (all 8 units)" for c in "pqr"]
+    # Fig. 7 per output: one panel per output of W3 with one line per hidden unit, one legend below them.
+    panels, legend_strip = drawn["fig7_W3_figure"].axes[:3], drawn["fig7_W3_figure"].axes[3]
+    assert w3 is panels[0] and [ax.get_title().split(" (")[0] for ax in panels] == [f"output {c}" for c in "pqr"]
+    assert all(len(ax.get_lines()) == 8 for ax in panels)
+    labels = [t.get_text() for t in legend_strip.get_legend().get_texts()]
+    assert [lab.split(" (")[0] for lab in labels] == [f"unit {j}" for j in range(8)]
+    assert labels[0] == "unit 0 (a = -3.5 at trim)"  # the unit's pre-activation at the trim, t = 0
 
 
 def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:

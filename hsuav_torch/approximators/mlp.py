@@ -1,4 +1,7 @@
-"""The paper's multilayer neural network: both layers tuned by the sigma-modified laws (eqs. 15-16, 22-24)."""
+"""The paper's multilayer neural network: both layers tuned by the sigma-modified laws (eqs. 15-16, 22-24).
+
+Its hidden units start at distinct points of their sigmoid, on hyperplanes with random directions
+(:func:`hyperplane_init`), so that their regressors differ; :class:`MLP` says why the former uniform draw made every unit learn the same thing."""
 
 from __future__ import annotations
 
@@ -11,9 +14,35 @@ from ..errors import ConfigError
 from .._lowering import batch_last, small_sum
 from .base import Approximator
 
-__all__ = ["MLP", "ACTIVATIONS"]
+__all__ = ["MLP", "ACTIVATIONS", "INITS", "hyperplane_init"]
 
 ACTIVATIONS = ("sigmoid", "tanh")
+INITS = ("hyperplanes", "uniform")
+
+
+def hyperplane_init(n_in: int, hidden: int, gain: float, bias: float, generator: torch.Generator) -> Tensor:
+    """Initial hidden-layer weights V(0) [n_in + 1, hidden] (float64): units at distinct points of their sigmoid.
+
+    Unit j gets a direction d_j uniform on the unit sphere of R^n_in (a normalised Gaussian draw from ``generator``),
+    the slope ``gain`` along it and the bias b_j = bias (2 j + 1 - hidden) / hidden, evenly spread over
+    (-bias, bias), so that its pre-activation is
+
+        a_j = V_j^T [X; 1] = gain d_j^T X + b_j,    i.e. column j of V is [gain d_j; b_j]:
+
+    a hyperplane d_j^T X = -b_j / gain, and a_j = b_j at the trim (X = 0): with the defaults (gain 1, bias 4,
+    8 units) -3.5, -2.5, ..., +3.5.
+
+    Parameters
+    ----------
+    n_in, hidden : int, inputs and hidden units.
+    gain : float > 0, 1/unit of X: the slope of every a_j along its direction d_j.
+    bias : float >= 0, the half-range of the pre-activations at X = 0 (0: every unit at a = 0 there).
+    generator : torch.Generator, seeded by the caller (one draw of n_in x hidden normals).
+    """
+    d = torch.randn(n_in, hidden, generator=generator, dtype=torch.float64)
+    d = d / d.norm(dim=0, keepdim=True)
+    b = bias * (2.0 * torch.arange(hidden, dtype=torch.float64) + 1.0 - hidden) / hidden
+    return torch.cat((gain * d, b.unsqueeze(0)), dim=0)
 
 
 class MLP(Approximator):
@@ -25,19 +54,51 @@ class MLP(Approximator):
         V_dot = Gamma_v [Xb z^T W^T S' - sigma_v V]
         v     = z (|Xb|^2 |S' W|_F^2 + |S' V^T Xb|^2 + c0) / eta          (eq. 24 form)
 
+    Initialisation (``init``; W starts at zero, so N = 0 at t = 0, whatever V)
+    ------------------------------------------------------------------------
+    The W-law's regressor of unit j is g(a_j) = S(a_j) - S'(a_j) a_j. Its first-order term cancels:
+    g(a) = 1/2 + a^3/24 + O(a^5) for the sigmoid (2 a^3/3 for tanh), flat about a = 0, a smooth step from 0 to 1
+    that reaches 0.09 / 0.91 only at a = -/+4 (steepest, dg/da = 0.16, at |a| = 2). The inputs X are centred on the
+    trim (the controller's features: alpha - alpha_trim, beta, delta_e - delta_e_trim, ...) and scaled to O(1), but
+    a flight visits a small part of that box (step 3 in the manoeuvre: |X| < 0.5, beta = 0). With V uniform in
+    +-0.5 (``init="uniform"``, the former default) |a_j| < 0.8 wherever the inputs go, so every unit's regressor is
+    0.50 +- 0.02 and nearly constant (its standard deviation over a 10 s manoeuvre < 0.002): every row of W
+    receives the same update Gamma_w z / 2 and the "MLP" is one adaptive bias repeated n_h times. A fan-in scaled
+    draw (LeCun, Glorot: |V| ~ 1/sqrt(n_in + 1)) keeps |a| below 1 just the same.
+
+    ``init="hyperplanes"`` (the default) puts the units at distinct points of their curve, like the centres of an
+    RBF along a: unit j's pre-activation is a_j = init_gain d_j^T X + b_j, a random direction d_j and biases b_j
+    spread evenly over (-init_bias, init_bias) (:func:`hyperplane_init`). With init_bias = 4 the units sit at
+    a = -3.5, -2.5, ..., +3.5 at the trim, where their regressors are 0.13, 0.25, ..., 0.87: each unit learns a
+    different share of z, and with init_gain = 1 (a hyperplane d_j^T X = -b_j at 0.5 to 3.5 units of X from the
+    trim) its regressor changes with X at up to 0.16 per unit of X, differently for every unit (the uniform draw:
+    below 0.01). The slope is kept at 1 because step 3's inputs include the measured elevon deflection
+    delta_e: a regressor that depends on it steeply closes a loop deflection -> N3 -> command -> deflection, and
+    with init_gain = 4 (hyperplanes across the box [-1, 1]) or 2 the elevon of a vehicle of the paper scenario
+    (``uncertainty=moderate``, seed 0, environment 3) went into a growing oscillation and the vehicle departed
+    (at 12 s and 27 s; at 1 and with the uniform draw it flies the 30 s). The draw is seeded like the uniform one
+    (``seed``; the same for every environment of a seed).
+
     Parameters
     ----------
     hidden : int, hidden units n_h.
     activation : ``"sigmoid"`` (S = 1/(1 + e^-x), S' = S (1 - S)) or ``"tanh"``.
-    gamma_v, sigma_v : gain and leakage of V (float or Tensor [B]).
-    init_scale : float, V starts uniform in [-init_scale, init_scale] (drawn from ``seed``, the same
-        for every environment of a seed); W starts at zero, so N = 0 at t = 0.
+    gamma_v, sigma_v : gain and leakage of V (float or Tensor [B]). sigma_v leaks V toward zero (the paper's law),
+        so where z W is small the units drift back toward a = 0 (the common regressor 1/2) at the rate
+        gamma_v sigma_v (0.01 1/s in steps 2 and 3).
+    init : ``"hyperplanes"`` (default) or ``"uniform"`` (V uniform in [-init_scale, init_scale], the former default).
+    init_scale : float >= 0, the uniform draw's bound (``init="uniform"`` only).
+    init_gain : float > 0, 1/unit of X, the slope of each unit's pre-activation along its direction
+        (``init="hyperplanes"``).
+    init_bias : float >= 0, the half-range of the units' pre-activations at the trim point X = 0
+        (``init="hyperplanes"``).
     seed : int, or B ints (one per environment, e.g. a grid over seeds; ``V_init`` is then [B, n_in + 1, n_h]).
     Others as :class:`Approximator`.
     """
 
     def __init__(self, n_in: int, n_out: int, batch_size: int, hidden: int = 8, activation: str = "sigmoid",
                  gamma_v: Parameter = 1.0, sigma_v: Parameter = 0.01, init_scale: float = 0.5,
+                 init: str = "hyperplanes", init_gain: float = 1.0, init_bias: float = 4.0,
                  seed: _checks.Seed = 0,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **kw) -> None:
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
@@ -47,13 +108,23 @@ class MLP(Approximator):
             raise ConfigError("approximator.hidden", hidden, "an integer >= 1")
         if not _checks.is_real(init_scale, lambda g: g >= 0):
             raise ConfigError("approximator.init_scale", init_scale, "a finite number >= 0")
+        if init not in INITS:
+            raise ConfigError("approximator.init", init, f"one of {list(INITS)} (approximator.<loop>.params.init)")
+        if not _checks.is_real(init_gain, lambda g: g > 0):
+            raise ConfigError("approximator.init_gain", init_gain, "a finite number > 0 (1/unit of X; "
+                              "approximator.<loop>.params.init_gain)")
+        if not _checks.is_real(init_bias, lambda g: g >= 0):
+            raise ConfigError("approximator.init_bias", init_bias, "a finite number >= 0 (pre-activation; "
+                              "approximator.<loop>.params.init_bias)")
         seed = _checks.seeds("approximator.seed", seed, batch_size, 2**64)
-        self.activation = activation
+        self.activation, self.init = activation, init
         self._parameters_as_buffers(gamma_v=gamma_v, sigma_v=sigma_v)
 
         def draw(s: int) -> Tensor:
             g = torch.Generator().manual_seed(s)
-            return (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
+            if init == "uniform":
+                return (2.0 * torch.rand(n_in + 1, hidden, generator=g, dtype=torch.float64) - 1.0) * init_scale
+            return hyperplane_init(n_in, hidden, float(init_gain), float(init_bias), g)
 
         if isinstance(seed, int):
             v0 = draw(seed)

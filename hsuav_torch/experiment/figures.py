@@ -91,24 +91,77 @@ def _label(fig: plt.Figure, ax: plt.Axes, label: str, unit: str, title: str, pat
     return _finish(fig, path)
 
 
+_W3_OUTPUTS = (("p", "roll rate"), ("q", "pitch rate"), ("r", "yaw rate"))  # the columns of W3 (step 3's outputs)
+_MAX_LEGEND_UNITS = 10  # above this (the RBF's 27 centres) the units are told apart by a colour scale, not a legend
+
+
+def _weight_rows(result: SimResult, n_rows: int) -> tuple[str, list[str]]:
+    """What a row of W3 is in this run (``"hidden unit"``, ``"centre"``, ``"bias"``) and one label per row: the MLP
+    logs V3 (its units are labelled with their pre-activation at the trim at t = 0, which sets how much each one
+    learns: the regressor S - S'a is a function of a), the RBFs do not; the adaptive bias has one row."""
+    if "V3_env0" in result.signals:
+        # V3's last row holds the biases: unit j's pre-activation a_j = V^T [X; 1] at the trim (X = 0), at t = 0.
+        v = result.signals["V3_env0"][0, 0].double().numpy()
+        bias_row = max(int(c[1:].split("_")[0]) for c in result.components["V3_env0"])
+        a0 = {int(c.split("_")[1]): v[k] for k, c in enumerate(result.components["V3_env0"])
+              if int(c[1:].split("_")[0]) == bias_row}
+        return "hidden unit", [f"unit {j} (a = {a0[j]:+.1f} at trim)" for j in range(n_rows)]
+    if n_rows == 1:
+        return "bias", ["bias"]
+    return "centre", [f"centre {j}" for j in range(n_rows)]
+
+
 def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
-    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    """The paper's Fig. 7, per output: one panel per output of step 3 (p, q, r; each with its own scale), one line
+    per row of Ŵ3 (hidden unit or centre) in the same colour in every panel, so that a reader sees what each unit
+    learns for each output. Rows: ``W3_env0`` components ``w<row>_<output>``."""
     t = result.time.numpy()
-    if "W3_env0" in result.signals:
-        w = result.signals["W3_env0"][:, 0].numpy()
-        comps = result.components["W3_env0"]  # "w<unit>_<output>"
-        outputs = ("p", "q", "r")
-        for j, comp in enumerate(comps):
-            unit, out = comp[1:].split("_")
-            ax.plot(t, w[:, j], lw=0.9, color=f"C{int(out)}", alpha=0.8,
-                    label=f"output {outputs[int(out)]} (all {len(comps) // 3} units)" if unit == "0" else None)
-        ax.set_ylabel("elements of Ŵ3 [-]")
-        ax.legend(fontsize=8, title="one line per hidden unit / centre", title_fontsize=8)
-    else:
+    if "W3_env0" not in result.signals:
+        fig, ax = plt.subplots(figsize=(7.5, 3.6))
         ax.text(0.5, 0.5, "step 3 has no approximator (approximator=none)", ha="center", transform=ax.transAxes)
-    ax.set_xlabel("time [s]")
-    ax.set_title(f"{title}\nŴ3 tuning weights ({env_note})", fontsize=9)
-    ax.grid(alpha=0.3)
+        ax.set_xlabel("time [s]")
+        ax.set_title(f"{title}\nŴ3 tuning weights ({env_note})", fontsize=9)
+        return _finish(fig, path)
+    w = result.signals["W3_env0"][:, 0].double().numpy()  # [T, rows * outputs]
+    comps = result.components["W3_env0"]
+    rows = 1 + max(int(c[1:].split("_")[0]) for c in comps)
+    what, labels = _weight_rows(result, rows)
+    many = rows > _MAX_LEGEND_UNITS
+    colours = (plt.get_cmap("viridis")(np.linspace(0.0, 1.0, rows)) if many
+               else [plt.get_cmap("tab10")(j % 10) for j in range(rows)])
+    fig = plt.figure(figsize=(8.4, 7.4 if many or rows == 1 else 8.2))
+    # Rows: the three outputs, then (a legend of up to _MAX_LEGEND_UNITS units) a strip for the legend, below the data;
+    # columns: the panels, then (many units) the colour scale.
+    grid = fig.add_gridspec(4, 2, width_ratios=(1.0, 0.025 if many else 1e-6),
+                            height_ratios=(1.0, 1.0, 1.0, 0.22 if 1 < rows <= _MAX_LEGEND_UNITS else 1e-6))
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in (1, 2)]
+    for j, comp in enumerate(comps):
+        row, out = (int(v) for v in comp[1:].split("_"))
+        axes[out].plot(t, w[:, j], lw=1.1, color=colours[row], label=labels[row])
+    for out, ax in enumerate(axes):
+        name, meaning = _W3_OUTPUTS[out]
+        column = w[:, [j for j, c in enumerate(comps) if c.endswith(f"_{out}")]]
+        ax.set_ylabel(f"Ŵ3[·, {name}] [-]")
+        ax.set_title(f"output {name} ({meaning}, column {out}): " + ("the adaptive bias" if rows == 1 else
+                     f"one line per {what}"), fontsize=8)
+        ax.grid(alpha=0.3)
+        if np.abs(column).max() < 1e-12:
+            ax.text(0.5, 0.5, f"numerically zero (|Ŵ3| < {max(np.abs(column).max(), 1e-300):.1g}): output {name} "
+                    "not excited", ha="center", transform=ax.transAxes, fontsize=8)
+    for ax in axes[:-1]:
+        ax.tick_params(labelbottom=False)
+    axes[-1].set_xlabel("time [s]")
+    if many:
+        bar = fig.colorbar(plt.cm.ScalarMappable(norm=plt.Normalize(0, rows - 1), cmap="viridis"),
+                           cax=fig.add_subplot(grid[:, 1]))
+        bar.set_label(f"{what} index (0 … {rows - 1})", fontsize=8)
+    elif rows > 1:
+        strip = fig.add_subplot(grid[3, 0])
+        strip.axis("off")
+        strip.legend(*axes[0].get_legend_handles_labels(), loc="center", fontsize=7, ncol=4, frameon=False,
+                     title=f"{rows} {what}s (Ŵ3 rows), the same colour in every panel", title_fontsize=7)
+    fig.suptitle(f"{title}\nŴ3 tuning weights per output ({env_note})", fontsize=9)
     return _finish(fig, path)
 
 

@@ -39,6 +39,32 @@ def _tags(name: str, comps: tuple[str, ...]) -> list[str]:
     return [f"{name}/{c}" for c in comps]
 
 
+# The outputs of each step's approximator (the columns of its W): step 1 corrects (alpha_d, mu_d), step 2 models
+# the attitude dynamics (alpha, beta, mu), step 3 the rate dynamics (p, q, r).
+_OUTPUTS = {"1": ("alpha_d", "mu_d"), "2": ("alpha", "beta", "mu"), "3": ("p", "q", "r")}
+
+
+def _weight_chart(tensor: str, col: int, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> str:
+    """The title of the Custom Scalars chart of column ``col`` of an adapted tensor (e.g. ``W3``), which says what
+    the column and each of its lines (one per row, tag ``<e><row>_<col>``) are. W: a column is an output, a line a
+    hidden unit (MLP: the run logs V of that step), a centre (RBF) or the bias; V: a column is a hidden unit, a line
+    an input (the last row: the bias); C: a column is an input, a line a centre."""
+    kind, step = tensor[:-1], tensor[-1]
+    rows = sum(1 for c in signals[f"{tensor}_env0"][1] if c.endswith(f"_{col}"))
+    if kind == "W":
+        names = _OUTPUTS.get(step, ())
+        output = f"{col} ({names[col]})" if col < len(names) else str(col)
+        unit = "hidden unit" if f"V{step}_env0" in signals else "bias" if rows == 1 else "centre"
+        if unit == "bias":
+            return f"{tensor} output {output}: the adaptive bias, w0_{col} (environment 0)"
+        return f"{tensor} output {output}: one line per {unit}, w<{unit.split()[-1]}>_{col} (environment 0)"
+    if kind == "V":
+        return f"{tensor} hidden unit {col}: one line per input, v<input>_{col}, the last the bias (environment 0)"
+    if kind == "C":
+        return f"{tensor} input {col}: change of each centre from its grid, c<centre>_{col} (environment 0)"
+    return f"{tensor} widths: change of each centre's width from its initial value, wd<centre>_0 (environment 0)"
+
+
 def _layout(signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> dict:
     """The Custom Scalars layout: command / reference / actual on one chart per channel, every adapted tensor as one
     multi-line chart per output column, errors with their batch percentile band, each approximator's N_i against the
@@ -59,9 +85,8 @@ def _layout(signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> dict:
     adapted = sorted((m.group(1) for m in map(_WEIGHTS.match, signals) if m), key=lambda t: (-int(t[-1]), t[0] != "W", t))
     for tensor in adapted:
         comps = signals[f"{tensor}_env0"][1]
-        what = {"V": "hidden unit", "C": "input"}.get(tensor[:-1], "output")  # the meaning of a column of the tensor
         for col in sorted({c.rsplit("_", 1)[1] for c in comps}, key=int):
-            weights[f"{tensor} {what} {col} (environment 0)"] = ["Multiline", [rf"weights/{tensor}/[a-z]+\d+_{col}$"]]
+            weights[_weight_chart(tensor, int(col), signals)] = ["Multiline", [rf"weights/{tensor}/[a-z]+\d+_{col}$"]]
     errors = {f"{name} {comp} [deg{'/s' if name == 'z3' else ''}]: batch p05, p50, p95": [
         "Margin", [f"batch/{name}_{comp}/p50", f"batch/{name}_{comp}/p05", f"batch/{name}_{comp}/p95"]]
         for name in _BANDS if name in signals for comp in signals[name][1]}
