@@ -414,7 +414,7 @@ def closed_loop_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
           f"{run.actuator.tau:g} s. Discrete time, dt = {model.dt:g} s; {len(model.state_names)} states. "
           f"Largest residual |F(s0) - s0| = {float(model.residual.abs().max()):.2e}.", "",
           f"Spectral radius max |z| = {float(ev.abs().max()):.9f}; the eigenvalues nearest the unit circle:", "",
-          "| z | \|z\| − 1 | s = ln z / dt [1/s] | states (participation) |", "|---|---|---|---|"]
+          "| z | \\|z\\| − 1 | s = ln z / dt [1/s] | states (participation) |", "|---|---|---|---|"]
     for m in modes_:
         md.append(f"| {m['z'].real:.8f}{m['z'].imag:+.2e}j | {m['abs'] - 1:+.3e} | {m['s'].real:.4g}{m['s'].imag:+.4g}j | "
                   + ", ".join(f"{n} {p:.2f}" for n, p in m["states"]) + " |")
@@ -438,7 +438,7 @@ def closed_loop_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
         step = {"command": command, "step_deg": cl.step_deg, "duration_s": cl.step_s, "error": chk.error,
                 "peak": chk.peak}
         md += [f"## Step response: linear model against the nonlinear loop ({command} + {cl.step_deg:g}°, "
-               f"{cl.step_s:g} s)", "", "| output | peak \|nonlinear\| | max \|nonlinear − linear\| | ratio |",
+               f"{cl.step_s:g} s)", "", "| output | peak \\|nonlinear\\| | max \\|nonlinear − linear\\| | ratio |",
                "|---|---|---|---|"]
         md += [f"| {o} | {chk.peak[o]:.4g} | {chk.error[o]:.3g} | {chk.error[o] / chk.peak[o]:.2e} |"
                for o in outs if chk.peak[o] > 0]
