@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 # outputs are written would surface as an ImportError.
 import matplotlib.backends.backend_agg  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..sim.result import SimResult  # noqa: E402
@@ -268,15 +269,22 @@ def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "
 
 
 def plot_comparison(groups: dict[str, dict[str, np.ndarray]], metrics: list[str], path: Path, title: str = "") -> Path:
-    """Box plots of per-environment metrics, one panel per metric, one box per group (approximator/ablation)."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 4.2), squeeze=False)
+    """Box plots of per-environment metrics, one panel per metric, one horizontal box per group (approximator/ablation),
+    the groups' labels written once, on the left (long labels such as "approximator=mlp, ablation=no_adaptation" stay
+    readable), the first group on top."""
     names = list(groups)
+    height = max(2.5, 0.32 * len(names) + 1.4)
+    width = max(len(n) for n in names) * 0.065 + 3.0 * len(metrics)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(width, height), squeeze=False, sharey=True)
     for ax, m in zip(axes[0], metrics):
         data = [groups[g].get(m, np.array([np.nan])) for g in names]
-        ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], tick_labels=names)
+        ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], vert=False,
+                   tick_labels=names)  # the shared axis shows them on the first panel only
+        ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.set_title(m, fontsize=9)
-        ax.tick_params(axis="x", rotation=30, labelsize=8)
+        ax.tick_params(axis="both", labelsize=8)
         ax.grid(alpha=0.3)
+    axes[0][0].invert_yaxis()  # shared: the first group on top in every panel
     if title:
         fig.suptitle(title, fontsize=10)
     return _finish(fig, path)
