@@ -278,7 +278,7 @@ def plot_comparison(groups: dict[str, dict[str, np.ndarray]], metrics: list[str]
     fig, axes = plt.subplots(1, len(metrics), figsize=(width, height), squeeze=False, sharey=True)
     for ax, m in zip(axes[0], metrics):
         data = [groups[g].get(m, np.array([np.nan])) for g in names]
-        ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], vert=False,
+        ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], orientation="horizontal",
                    tick_labels=names)  # the shared axis shows them on the first panel only
         ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.set_title(m, fontsize=9)
