@@ -56,7 +56,7 @@ def test_flight_path_screen_checks_throttle_and_the_turn() -> None:
     f = _screen(p, "climb_turn", duration=40.0)
     assert f.feasible.tolist() == [True, False]
     assert "throttle" in f.reasons[1]
-    assert any("bank 15" in c and "beta 0.5" in c for c in f.conditions), f.conditions
+    assert any("bank 15" in c and "beta 0.1" in c for c in f.conditions), f.conditions
 
 
 def test_margin_must_leave_travel() -> None:

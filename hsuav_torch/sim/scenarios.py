@@ -261,15 +261,17 @@ class ClimbTurnParams:
         flight-path angle ramp 0 -> gamma_final_deg over [t0, t1], held after.
     chi_final_deg : float, deg, default 1.0;  chi_ramp : [t0, t1] (s), default [5, 35]
         heading ramp 0 -> chi_final_deg over [t0, t1] (about 20 deg of bank at Mach 15, DESIGN.md s. 3).
-    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [[18, 0.5], [22, -0.5], [26, 0]]
-        sideslip command, piecewise constant: a doublet while the vehicle climbs and turns.
+    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [[18, 0.1], [22, -0.1], [26, 0]]
+        sideslip command, piecewise constant: a doublet while the vehicle climbs and turns. A +-0.5 deg doublet here
+        departs the nominal vehicle 0.9 s after its first step (the attitude-mode envelope scenario flies +-0.5 deg
+        at alpha = 1.5 deg wings level): in a banked climb at Mach 15 this controller holds 0.1 deg.
     """
 
     gamma_final_deg: float = 0.75
     gamma_ramp: list[float] = field(default_factory=lambda: [2.0, 14.0])
     chi_final_deg: float = 1.0
     chi_ramp: list[float] = field(default_factory=lambda: [5.0, 35.0])
-    beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[18.0, 0.5], [22.0, -0.5], [26.0, 0.0]])
+    beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[18.0, 0.1], [22.0, -0.1], [26.0, 0.0]])
 
     def __post_init__(self) -> None:
         self.gamma_final_deg = _number("gamma_final_deg", self.gamma_final_deg, "deg")
