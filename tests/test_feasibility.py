@@ -53,10 +53,11 @@ def test_flight_path_screen_checks_throttle_and_the_turn() -> None:
     """A vehicle with a tenth of the thrust cannot hold speed (throttle > 1.5); a climbing turn is checked at its
     bank and sideslip."""
     p = WingedCone("light", 2, UncertaintySpec(overrides={1: {"thrust": 0.1}}))
-    f = _screen(p, "climb_turn", duration=40.0)
+    f = screen(p, get_scenario("climb_turn", {"beta_steps_deg": [[18.0, 0.5], [22.0, 0.0]]}), trim(p.nominal(1)),
+               40.0, 15.0, 33_528.0, LIMIT, D(1.0))
     assert f.feasible.tolist() == [True, False]
     assert "throttle" in f.reasons[1]
-    assert any("bank 15" in c and "beta 0.1" in c for c in f.conditions), f.conditions
+    assert any("bank 15" in c and "beta 0.5" in c for c in f.conditions), f.conditions
 
 
 def test_margin_must_leave_travel() -> None:

@@ -54,10 +54,10 @@ DEFAULTS = [
     ("envelope", 23.5, {"alpha_c": 3.0, "beta_c": 0.0, "mu_c": 0.0, "V_c": V_TRIM}),
     ("envelope", 29.0, {"alpha_c": 2.25 + 0.75 * math.sin(2 * math.pi * 7.0 / 6.0), "beta_c": 0.0, "mu_c": 0.0,
                         "V_c": V_TRIM}),
-    # climb_turn: gamma 0 -> 0.75 deg over 2-14 s, chi 0 -> 1 deg over 5-35 s, beta doublet 0.1 / -0.1 at 18 / 22 s
+    # climb_turn: gamma 0 -> 0.75 deg over 2-14 s, chi 0 -> 1 deg over 5-35 s, beta 0
     ("climb_turn", 8.0, {"gamma_c": 0.375, "chi_c": 0.1, "beta_c": 0.0, "V_c": V_TRIM}),
-    ("climb_turn", 20.0, {"gamma_c": 0.75, "chi_c": 0.5, "beta_c": 0.1, "V_c": V_TRIM}),
-    ("climb_turn", 23.0, {"gamma_c": 0.75, "chi_c": 0.6, "beta_c": -0.1, "V_c": V_TRIM}),
+    ("climb_turn", 20.0, {"gamma_c": 0.75, "chi_c": 0.5, "beta_c": 0.0, "V_c": V_TRIM}),
+    ("climb_turn", 23.0, {"gamma_c": 0.75, "chi_c": 0.6, "beta_c": 0.0, "V_c": V_TRIM}),
     ("climb_turn", 40.0, {"gamma_c": 0.75, "chi_c": 1.0, "beta_c": 0.0, "V_c": V_TRIM}),
 ]
 

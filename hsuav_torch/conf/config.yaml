@@ -58,7 +58,7 @@ hydra:
       == Config groups ==
         approximator  the approximator of every backstepping step: mlp (default), rbf, rbf_full, none
         scenario      the commands: manoeuvre (attitude mode, default), envelope (attitude, alpha 1.5-3.0 deg),
-                      paper (flight-path, gamma ramp), turn, climb_turn (climb, banked turn and sideslip)
+                      paper (flight-path, gamma ramp), turn, climb_turn (climb and banked turn at once)
         uncertainty   per-environment parameter uncertainty: none (default), moderate (+-20 % aero, +-10 % mass),
                       structured (derivative errors, alpha nonlinearities, control loss with alpha, c.g. shift)
         experiment    presets of several groups: envelope (take-off vehicle, envelope scenario, structured)

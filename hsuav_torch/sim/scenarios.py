@@ -8,8 +8,8 @@ level trim alpha = 1.15 deg with delta_e = -9.5 deg, and alpha above ~2.6 deg ca
 
 Two scenarios span the envelope so that the lumped uncertainty is not constant along a run: ``envelope``
 (attitude mode, alpha 1.5-3.0 deg, bank reversals and sideslip steps; for the take-off vehicle, which
-trims that range) and ``climb_turn`` (flight-path mode: a climb, a heading change with bank, sideslip
-steps). Every scenario's timing and amplitudes are our choices: the paper gives no initial condition,
+trims that range) and ``climb_turn`` (flight-path mode: a climb and a heading change with bank at once; sideslip
+steps if given). Every scenario's timing and amplitudes are our choices: the paper gives no initial condition,
 command, duration or uncertainty for its Figs. 1-7, only the gains.
 
 Each scenario's ``scenario.params`` have a schema, a dataclass (:class:`ManoeuvreParams`,
@@ -261,17 +261,18 @@ class ClimbTurnParams:
         flight-path angle ramp 0 -> gamma_final_deg over [t0, t1], held after.
     chi_final_deg : float, deg, default 1.0;  chi_ramp : [t0, t1] (s), default [5, 35]
         heading ramp 0 -> chi_final_deg over [t0, t1] (about 20 deg of bank at Mach 15, DESIGN.md s. 3).
-    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [[18, 0.1], [22, -0.1], [26, 0]]
-        sideslip command, piecewise constant: a doublet while the vehicle climbs and turns. A +-0.5 deg doublet here
-        departs the nominal vehicle 0.9 s after its first step (the attitude-mode envelope scenario flies +-0.5 deg
-        at alpha = 1.5 deg wings level): in a banked climb at Mach 15 this controller holds 0.1 deg.
+    beta_steps_deg : list of [t (s), beta (deg)] pairs, default [] (beta = 0)
+        sideslip command, piecewise constant. Not in the default: a sideslip doublet in the banked climb departs the
+        vehicles (+-0.5 deg: the nominal one 0.9 s after the first step; +-0.1 deg: 4 of 4 moderate vehicles 1.6-2.3
+        s after a step), while the attitude-mode envelope scenario flies +-0.5 deg wings level: an open question of
+        the flight-path mode's beta channel (docs/results.md).
     """
 
     gamma_final_deg: float = 0.75
     gamma_ramp: list[float] = field(default_factory=lambda: [2.0, 14.0])
     chi_final_deg: float = 1.0
     chi_ramp: list[float] = field(default_factory=lambda: [5.0, 35.0])
-    beta_steps_deg: list[list[float]] = field(default_factory=lambda: [[18.0, 0.1], [22.0, -0.1], [26.0, 0.0]])
+    beta_steps_deg: list[list[float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.gamma_final_deg = _number("gamma_final_deg", self.gamma_final_deg, "deg")
@@ -339,7 +340,7 @@ def turn(p: TurnParams) -> Scenario:
 
 
 def climb_turn(p: ClimbTurnParams) -> Scenario:
-    """Flight-path mode: a climb and a heading change with bank at once, and a sideslip doublet."""
+    """Flight-path mode: a climb and a heading change with bank at once (and sideslip steps if given)."""
     return Scenario("climb_turn", "flight_path", f"climbing turn: gamma 0 -> {p.gamma_final_deg:g} deg over "
                     f"{p.gamma_ramp[0]:g}-{p.gamma_ramp[1]:g} s, heading 0 -> {p.chi_final_deg:g} deg over "
                     f"{p.chi_ramp[0]:g}-{p.chi_ramp[1]:g} s (banked), sideslip {_pairs(p.beta_steps_deg)}",

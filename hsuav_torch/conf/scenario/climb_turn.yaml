@@ -1,6 +1,6 @@
 # Flight-path mode, longitudinal and lateral-directional at once: gamma 0 -> 0.75 deg over 2-14 s, heading
-# 0 -> 1 deg over 5-35 s (about 15 deg of bank at Mach 15), a +-0.1 deg sideslip doublet at 18-26 s while
-# climbing and turning (+-0.5 deg departs the nominal vehicle 0.9 s after the step), speed held (hsuav_torch/sim/scenarios.py, ClimbTurnParams). Timing and amplitudes are ours.
+# 0 -> 1 deg over 5-35 s (about 15 deg of bank at Mach 15), speed held; sideslip steps only if given (a doublet in
+# the banked climb departs the vehicles: docs/results.md) (hsuav_torch/sim/scenarios.py, ClimbTurnParams). Timing and amplitudes are ours.
 name: climb_turn
 mach: 15.0
 altitude: 33528.0
@@ -11,5 +11,5 @@ duration: 40.0
 #   gamma_ramp       [t0, t1] (s), 0 <= t0 < t1     default [2.0, 14.0]
 #   chi_final_deg    float, deg                     default 1.0
 #   chi_ramp         [t0, t1] (s), 0 <= t0 < t1     default [5.0, 35.0]
-#   beta_steps_deg   list of [t (s), beta (deg)]    default [[18, 0.1], [22, -0.1], [26, 0]]
+#   beta_steps_deg   list of [t (s), beta (deg)]    default [] (beta = 0)
 params: {}
