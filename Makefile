@@ -64,8 +64,8 @@ results: $(VENV)/.installed
 	    hydra.sweep.dir=$(RESULTS_RUNS)/n1
 	$(COMPARE) $(RESULTS_RUNS)/n1 --by approximator.loop1.kind --baseline approximator.loop1.kind=none \
 	    --out $(RESULTS_DOCS)/n1
-	# 6. Figs. 1-7 of the new scenarios (4 uncertain vehicles, environment 0 drawn), into $(RESULTS_DOCS)/figures/<scenario>/
-	$(RUN) scenario=climb_turn uncertainty=moderate sim.batch_size=4 $(DSCEN) logger.tensorboard=false \
+	# 6. Figs. 1-7 of the new scenarios (climb_turn: the nominal vehicle; envelope: 4 structured ones, env 0 drawn), into $(RESULTS_DOCS)/figures/<scenario>/
+	$(RUN) scenario=climb_turn sim.batch_size=1 $(DSCEN) logger.tensorboard=false \
 	    hydra.run.dir=$(RESULTS_RUNS)/figures/climb_turn
 	$(RUN) experiment=envelope sim.batch_size=4 $(DSCEN) logger.tensorboard=false \
 	    hydra.run.dir=$(RESULTS_RUNS)/figures/envelope
