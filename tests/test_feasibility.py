@@ -117,7 +117,7 @@ def test_resample_replaces_infeasible_vehicles_with_feasible_ones() -> None:
     assert bool((result.metrics["feasible"] > 0.5).all())
     assert [r["env"] for r in f["resampled"]] == [26] and f["resampled"][0]["replaced_by"] >= 42
     new = f["resampled"][0]["replaced_by"]
-    assert f["env_ids"][16] == new and f["envs"][16] == new
+    assert f["env_ids"][16] == new and result.info["env_ids"][16] == new
     alone = WingedCone("light", 1, UncertaintySpec({"aero": 0.2, "mass": 0.1, "inertia": 0.1}), 0, env_ids=[new])
     again = WingedCone("light", 32, UncertaintySpec({"aero": 0.2, "mass": 0.1, "inertia": 0.1}), 0,
                        env_ids=f["env_ids"])

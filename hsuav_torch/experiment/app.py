@@ -26,7 +26,7 @@ from hydra.errors import CompactHydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from .config import ExperimentConfig, batch_size
+from .config import ExperimentConfig, batch_size, run_duration
 from ..errors import HsuavError
 from .simulation import as_experiment_config, simulate
 from .grid import ParameterGrid, parameter_grid, point_config, point_result, point_signals
@@ -89,7 +89,7 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     write_json(out_dir / "config_resolved.json", resolved)
     progress, bar = None, None
-    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    duration = run_duration(cfg)
     if cfg.sim.progress and sys.stderr.isatty():
         bar = _progress_bar(duration)
 

@@ -11,7 +11,7 @@ import os
 
 import torch
 
-from .config import ExperimentConfig, batch_size
+from .config import ExperimentConfig, batch_size, run_duration
 from ..control.dsc import LOOP_OUTPUTS
 from .instantiate import approximator_arguments
 from ..errors import ConfigError
@@ -49,7 +49,7 @@ def memory_estimate(cfg: ExperimentConfig) -> dict[str, tuple[str, int]]:
         key = f"approximator.{loop}.{_SIZE_KEYS.get(loop_cfg.kind, 'kind')}"
         parts[f"approximator {loop}"] = (key, B * n * _APPROXIMATOR_WORK_FACTOR * item)
     if cfg.sim.log_dt > 0:
-        duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+        duration = run_duration(cfg)
         samples = math.floor(duration / cfg.sim.log_dt + 1e-9) + 1
         # every signal of every environment, the adapted tensors of environment 0, and the time stamp
         parts["trajectory"] = ("sim.log_dt", samples * ((B * _LOGGED_NUMBERS_PER_ENV + approx_env0) * item + 8))

@@ -27,7 +27,7 @@ from .instantiate import approximator_arguments
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
-           "validate", "uncertainty_spec", "env_ids", "batch_size"]
+           "validate", "uncertainty_spec", "env_ids", "batch_size", "run_duration"]
 
 
 @dataclass
@@ -394,6 +394,11 @@ def batch_size(cfg: ExperimentConfig) -> int:
     """The environments of a run: ``sim.batch_size`` times the number of points of its grid (1 without one)."""
     grid = parameter_grid(cfg)
     return cfg.sim.batch_size * (grid.size if grid is not None else 1)
+
+
+def run_duration(cfg: ExperimentConfig) -> float:
+    """The simulated time of a run (s): ``sim.duration``, or the scenario's duration when it is None."""
+    return cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
 
 
 def env_ids(cfg: ExperimentConfig) -> Sequence[int]:

@@ -187,8 +187,8 @@ def point_result(result: SimResult, grid: ParameterGrid, g: int) -> SimResult:
     if "env_ids" in info:
         info["env_ids"] = info["env_ids"][grid.rows(grid.total_batch_size, g)]
     if "reasons" in info.get("feasibility", {}):
-        rows = grid.rows(grid.total_batch_size, g)
-        info["feasibility"] = {**info["feasibility"], **{k: info["feasibility"][k][rows] for k in ("reasons", "envs")}}
+        info["feasibility"] = {**info["feasibility"],
+                               "reasons": info["feasibility"]["reasons"][grid.rows(grid.total_batch_size, g)]}
     return SimResult(time=result.time,
                      signals={k: v[:, grid.rows(v.shape[1], g)] for k, v in result.signals.items()},
                      components=dict(result.components),

@@ -31,7 +31,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .config import ExperimentConfig, ObjectiveConfig
+from .config import ExperimentConfig, ObjectiveConfig, run_duration
 from ..vehicle.state import STATE_NAMES
 
 __all__ = ["per_environment", "feasible_mask", "evaluate", "RunningBound"]
@@ -95,7 +95,7 @@ class RunningBound:
     """
 
     def __init__(self, cfg: ExperimentConfig, groups: list[slice]) -> None:
-        duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+        duration = run_duration(cfg)
         self.n_periods = round(duration / cfg.controller.dt) + 1  # the metrics' count of a full run
         self.cfg, self.dtc, self.groups = cfg.objective, cfg.controller.dt, groups
         self.samples = 0

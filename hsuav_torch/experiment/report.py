@@ -35,7 +35,8 @@ def summarize(result: SimResult, n_envs: int) -> dict:
     feasible = m["feasible"] > 0.5 if "feasible" in m else torch.ones_like(diverged)
     valid = ~diverged & feasible
     screen = dict(result.info.get("feasibility", {"screened": False}))
-    reasons, envs = screen.pop("reasons", []), screen.pop("envs", [])
+    reasons = screen.pop("reasons", [])
+    envs = [int(e) for e in result.info.get("env_ids", range(n_envs))]  # the environment index of each position
     channels = {}
     for c in result.info["channels"]:
         if c == "V":
@@ -67,6 +68,6 @@ def summarize(result: SimResult, n_envs: int) -> dict:
         "trim": result.info["trim"],
         "scenario_description": result.info["scenario"],
         "fit_range_exit_envs": int((result.info["fit_range_exit_steps"] > 0).sum()),
-        "env_ids": [int(e) for e in result.info.get("env_ids", range(n_envs))],  # per_env's environment indices
+        "env_ids": envs,  # per_env's environment indices
         "per_env": {k: [None if not math.isfinite(x) else x for x in v.double().tolist()] for k, v in m.items()},
     }

@@ -30,7 +30,7 @@ from ..sim.scenarios import get_scenario
 from ..vehicle import ActuatorParams, WingedCone, trim
 from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, stacked
 from .budget import check_memory
-from .config import ExperimentConfig, batch_size, env_ids, uncertainty_spec, validate
+from .config import ExperimentConfig, batch_size, env_ids, run_duration, uncertainty_spec, validate
 from .grid import ParameterGrid, parameter_grid
 from .instantiate import build_approximators
 
@@ -112,13 +112,11 @@ def screen_feasibility(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr)
     grid = parameter_grid(cfg)
     n = cfg.sim.batch_size if grid is None or "seed" not in grid.keys else vehicle.batch_size
     f = _screen(cfg, vehicle if n == vehicle.batch_size else vehicle.select(slice(0, n)), scenario, tr)
-    repeat = vehicle.batch_size // n
-    return Feasibility(f.feasible.repeat(repeat), f.reasons * repeat, f.conditions, f.margin_deg)
+    return f.repeated(vehicle.batch_size // n)
 
 
 def _screen(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr) -> Feasibility:
-    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
-    return screen(vehicle, scenario, tr, duration, cfg.scenario.mach, cfg.scenario.altitude,
+    return screen(vehicle, scenario, tr, run_duration(cfg), cfg.scenario.mach, cfg.scenario.altitude,
                   math.radians(cfg.actuator.max_deflection_deg), math.radians(cfg.sim.feasibility.margin_deg))
 
 
@@ -153,16 +151,14 @@ def _resample(cfg: ExperimentConfig, feasibility: Feasibility, scenario, tr
         log.warning("sim.feasibility.infeasible=resample: %d environments still infeasible after %d rounds; flown "
                     "and reported as infeasible", len(pending), cfg.sim.feasibility.max_resample_rounds)
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, env_ids=ids))
-    repeat = len(feasibility.reasons) // len(ids)
-    return cfg, Feasibility(feasible.repeat(repeat), reasons * repeat, feasibility.conditions,
-                            feasibility.margin_deg), replaced
+    base = Feasibility(feasible, reasons, feasibility.conditions, feasibility.margin_deg)
+    return cfg, base.repeated(len(feasibility.reasons) // len(ids)), replaced
 
 
 def screened_build(cfg: ExperimentConfig):
     """:func:`build` after the feasibility screen: ``(cfg, (vehicle, plant, controller, scenario, trim), record)``,
     with ``cfg`` the config flown (``sim.env_ids`` changed by ``sim.feasibility.infeasible=resample``) and ``record``
-    None without the screen, else ``{"feasibility": Feasibility, "resampled": [...], "envs": the environment index
-    of each batch position}``."""
+    None without the screen, else ``{"feasibility": Feasibility, "resampled": [...]}``."""
     built = build(cfg)
     if not cfg.sim.feasibility.screen:
         return cfg, built, None
@@ -172,11 +168,11 @@ def screened_build(cfg: ExperimentConfig):
         cfg, feasibility, replaced = _resample(cfg, feasibility, built[3], built[4])
         built = build(cfg)
     if feasibility.n_infeasible:
+        first = feasibility.infeasible(list(env_ids(cfg)))[0]
         log.info("feasibility screen: %d of %d environments cannot be trimmed over the scenario's commands "
                  "(flown, reported apart, left out of the statistics), e.g. environment %s: %s",
-                 feasibility.n_infeasible, len(feasibility.reasons), feasibility.infeasible(list(env_ids(cfg)))[0]["env"],
-                 feasibility.infeasible()[0]["reason"])
-    return cfg, built, {"feasibility": feasibility, "resampled": replaced, "envs": list(env_ids(cfg))}
+                 feasibility.n_infeasible, len(feasibility.reasons), first["env"], first["reason"])
+    return cfg, built, {"feasibility": feasibility, "resampled": replaced}
 
 
 def command_limits(cfg: ExperimentConfig) -> dict[str, tuple[float, float]]:
@@ -241,7 +237,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     grid = parameter_grid(cfg)
     faults = plant.faults
     B, dtc = vehicle.batch_size, cfg.controller.dt
-    duration = cfg.sim.duration if cfg.sim.duration is not None else cfg.scenario.duration
+    duration = run_duration(cfg)
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
@@ -306,7 +302,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     if screened is not None:
         f = screened["feasibility"]
         info["feasibility"] = {"screened": True, "margin_deg": f.margin_deg, "conditions": f.conditions,
-                               "reasons": f.reasons, "envs": screened["envs"], "resampled": screened["resampled"],
+                               "reasons": f.reasons, "resampled": screened["resampled"],
                                "env_ids": list(cfg.sim.env_ids)}
     else:
         info["feasibility"] = {"screened": False}

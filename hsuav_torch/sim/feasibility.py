@@ -57,6 +57,10 @@ class Feasibility:
     def n_infeasible(self) -> int:
         return int((~self.feasible).sum())
 
+    def repeated(self, n: int) -> "Feasibility":
+        """The verdict for a batch of ``n`` copies of these environments, one after another (the points of a grid)."""
+        return Feasibility(self.feasible.repeat(n), self.reasons * n, self.conditions, self.margin_deg)
+
     def infeasible(self, ids: list[int] | range | None = None) -> list[dict]:
         """``[{"env": index, "reason": why}]`` of the infeasible environments (``ids``: their indices, default the
         batch positions)."""

@@ -189,8 +189,7 @@ def _checks_real(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _draws(spec: UncertaintySpec | None, batch_size: int, seed: int | Sequence[int], env_ids: Sequence[int] | None
-           ) -> tuple[Tensor, Tensor]:
+def _draws(batch_size: int, seed: int | Sequence[int], env_ids: Sequence[int] | None) -> tuple[Tensor, Tensor]:
     """(environment indices [B], seed key) of a draw, checked."""
     if batch_size < 1:
         raise ConfigError("sim.batch_size", batch_size, "an integer >= 1")
@@ -245,7 +244,7 @@ def sample_multipliers(spec: UncertaintySpec | None, batch_size: int, seed: int 
         Multipliers in the order of :data:`UNCERTAIN_NAMES`. The draw of (environment, name) does not
         depend on the batch size, the other environments, the other names' ranges, the device or the dtype.
     """
-    ids, key = _draws(spec, batch_size, seed, env_ids)
+    ids, key = _draws(batch_size, seed, env_ids)
     ranges = spec.expanded() if spec is not None else dict.fromkeys(UNCERTAIN_NAMES, 0.0)
     out = {name: (1.0 + ranges[name] * _xi(spec, key, ids, name)).to(device=device, dtype=dtype)
            for name in UNCERTAIN_NAMES}
@@ -261,7 +260,7 @@ def sample_errors(spec: UncertaintySpec | None, batch_size: int, seed: int | Seq
     Arguments as :func:`sample_multipliers`. Returns a dict from names of :data:`STRUCTURED_ERRORS` to Tensor [B]
     (amplitude in the term's unit), empty without structured errors: the plant then computes none of them. The
     draw of (environment, name) depends on nothing else, as for the multipliers, and on a stream of its own."""
-    ids, key = _draws(spec, batch_size, seed, env_ids)
+    ids, key = _draws(batch_size, seed, env_ids)
     if spec is None:
         return {}
     named_ = set(spec.errors) | {n for values in spec.overrides.values() for n in values if n in STRUCTURED_ERRORS}
@@ -277,7 +276,7 @@ def sample_errors(spec: UncertaintySpec | None, batch_size: int, seed: int | Seq
 
 def coefficient_errors(errors: dict[str, Tensor], alpha: Tensor, beta: Tensor, pb: Tensor, qc: Tensor, rb: Tensor
                        ) -> tuple[dict[str, Tensor], Tensor | None]:
-    """The structured errors' effect on the moment coefficients (DESIGN of each term in :data:`STRUCTURED_ERRORS`).
+    """The structured errors' effect on the moment coefficients (each term's form in :data:`STRUCTURED_ERRORS`).
 
     Parameters
     ----------
