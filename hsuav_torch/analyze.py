@@ -25,10 +25,12 @@ from pathlib import Path
 
 import hydra
 import numpy as np
+import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import CompactHydraException
 from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
 
 from . import _checks
 from .analysis import (SWEEP_VARIABLES, LinearModel, ModeSet, approximation_table, import_control, linearize,
@@ -37,20 +39,23 @@ from .analysis.closed_loop_linear import (CHANNELS, adapted_approximators, linea
                                           loop_margins, margins_sweep, margins_sweep_table, margins_table, slow_modes,
                                           step_response_check)
 from .analysis.linearize import OUTPUTS
+from .analysis.trim_envelope import elevon_curve, trimmable_range
 from .experiment.config import UncertaintyConfig, VehicleConfig
 from .errors import ConfigError, HsuavError
 from .experiment.outputs import write_atomic, write_json
 from .vehicle import PRESETS, STATE_NAMES, ControlInput, UncertaintySpec, VehicleState, WingedCone, named
 from .vehicle import aero as _aero
 from .vehicle.atmosphere import H_MAX, H_MIN
+from .vehicle.trim import trim
 
 __all__ = ["AnalyzeConfig", "ConditionConfig", "SweepConfig", "ClosedLoopConfig", "analyze", "closed_loop_report",
+           "trim_report",
            "run_config", "validate", "main", "CONF_DIR"]
 
 log = logging.getLogger(__name__)
 CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 CONTROL_MODES = ("auto", "require", "off")
-REPORTS = ("modes", "closed_loop", "all")
+REPORTS = ("modes", "closed_loop", "trim", "all")
 CLOSED_LOOP_WEIGHTS = ("init", "off", "adapted")
 
 
@@ -115,7 +120,9 @@ class AnalyzeConfig:
     has ranges or overrides (1 otherwise). ``outputs``: the rows of C and D in the exported models (state names
     and :data:`hsuav_torch.analysis.OUTPUTS`). ``control``: ``auto`` checks the python-control round trip when the
     package is installed, ``require`` fails without it (``pip install -e .[analysis]``), ``off`` skips it.
-    ``report``: ``modes`` (the open-loop modes), ``closed_loop`` (:class:`ClosedLoopConfig`) or ``all``."""
+    ``report``: ``modes`` (the open-loop modes), ``closed_loop`` (:class:`ClosedLoopConfig`), ``trim`` (the trim
+    envelope: delta_e(alpha), every preset's trimmable alpha range, the spread over the samples; :func:`trim_report`)
+    or ``all``."""
 
     seed: int = 0
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -247,11 +254,14 @@ def analyze(cfg: AnalyzeConfig | DictConfig, out_dir: Path | None = None) -> dic
     validate(cfg)
     if cfg.report == "closed_loop":
         return closed_loop_report(cfg, out_dir)
+    if cfg.report == "trim":
+        return trim_report(cfg, out_dir)
     summary = _modes_report(cfg, out_dir)
     if cfg.report == "all":
-        closed = closed_loop_report(cfg, out_dir)
-        summary["closed_loop"] = {k: v for k, v in closed.items() if k != "markdown"}
-        summary["markdown"] += "\n\n" + closed["markdown"]
+        for name, report in (("closed_loop", closed_loop_report), ("trim", trim_report)):
+            part = report(cfg, out_dir)
+            summary[name] = {k: v for k, v in part.items() if k != "markdown"}
+            summary["markdown"] += "\n\n" + part["markdown"]
     return summary
 
 
@@ -466,6 +476,83 @@ def closed_loop_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **model.to_numpy())
         write_atomic(out_dir / "closed_loop_model.npz", savez)
+    summary["markdown"] = markdown
+    return summary
+
+
+TRIM_TABLE_ALPHAS_DEG = (1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
+"""The angles of attack (deg) of the trim report's delta_e(alpha) table, after the level trim's own."""
+
+
+def _range_text(r: dict[str, Tensor], i: int) -> str:
+    lo, hi = float(r["low"][i]), float(r["high"][i])
+    if not math.isfinite(lo):
+        return "none"
+    return f"{lo:.2f}…{hi:.2f}°" + ("" if bool(r["contiguous"][i]) else " (not contiguous)")
+
+
+def trim_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
+    """The trim-envelope report of a validated ``cfg`` (``report=trim``; docs/results.md "Flight envelope"): the
+    nominal vehicle's moment-trim elevon over alpha, each preset's level trim and trimmable alpha range (|delta_e|
+    <= the surface limit), and, with an uncertainty group, the spread of both over ``samples`` vehicles. Writes
+    trim.md and trim.json under ``out_dir`` (None: nothing); returns the json content with the markdown under
+    ``"markdown"``."""
+    cond = _condition(cfg)
+    mach, alt = cond["mach"], cond["altitude"]
+    limit = _aero.DELTA_MAX_DEG
+    spec = _uncertainty(cfg)
+    nominal = WingedCone(cfg.vehicle.preset, 1, aero_corrections=cfg.vehicle.aero_corrections, device=cfg.device)
+    level = trim(nominal, mach, alt)
+    alphas = [math.degrees(float(level.alpha[0])), *TRIM_TABLE_ALPHAS_DEG]
+    curve = elevon_curve(nominal, alphas, mach, alt)[0].tolist()
+    md = [f"# Trim envelope: vehicle {cfg.vehicle.preset}, Mach {mach:g}, altitude {alt:g} m", "",
+          f"Moment-trim elevon δe(α) (wings level, no rates, unclipped fits; "
+          f"`hsuav_torch.analysis.trim_envelope.elevon_curve`); the first column is the level trim:", "",
+          "| α [deg] | " + " | ".join(f"{a:.3f}" for a in alphas) + " |",
+          "|---|" + "---|" * len(alphas),
+          "| δe [deg] | " + " | ".join(f"{d:.2f}" for d in curve) + " |", "",
+          f"## Presets: level trim and the α range the elevons trim (|δe| ≤ {limit:g}°, α within the fits' "
+          f"{_aero.ALPHA_RANGE_DEG[0]:g}…{_aero.ALPHA_RANGE_DEG[1]:g}°, grid 0.01°)", "",
+          "| preset | level trim α [deg] | level trim δe [deg] | trimmable α |", "|---|---|---|---|"]
+    presets = {}
+    for name in PRESETS:
+        p = WingedCone(name, 1, aero_corrections=cfg.vehicle.aero_corrections, device=cfg.device)
+        t = trim(p, mach, alt, check_validity=False, check_convergence=False)
+        r = trimmable_range(p, limit, mach, alt)
+        a, d = math.degrees(float(t.alpha[0])), math.degrees(float(t.delta_e[0]))
+        presets[name] = {"level_alpha_deg": a, "level_delta_e_deg": d, "alpha_low_deg": float(r["low"][0]),
+                         "alpha_high_deg": float(r["high"][0]), "contiguous": bool(r["contiguous"][0])}
+        md.append(f"| {name} | {a:.4f} | {d:.4f} | {_range_text(r, 0)} |")
+    md.append("")
+    samples = None
+    if spec.ranges or spec.overrides:
+        B = cfg.samples
+        plant = WingedCone(cfg.vehicle.preset, B, spec, cfg.seed, cfg.vehicle.aero_corrections, device=cfg.device)
+        t = trim(plant, mach, alt, check_validity=False, check_convergence=False)
+        converged = torch.stack([v.abs() for v in t.residuals.values()]).amax(0) < 1e-8
+        r = trimmable_range(plant, limit, mach, alt)
+        a, d, high = t.alpha.rad2deg(), t.delta_e.rad2deg(), r["high"]
+        samples = {"n": B, "level_converged": int(converged.sum()), "level_alpha_deg": a.tolist(),
+                   "level_delta_e_deg": d.tolist(), "alpha_low_deg": r["low"].tolist(), "alpha_high_deg": high.tolist(),
+                   "contiguous": r["contiguous"].tolist()}
+        md += [f"## Spread over {B} uncertainty samples (seed {cfg.seed})", "",
+               f"Uncertainty: {dict(spec.ranges)} ({spec.distribution})"
+               + (f", structured errors {sorted(spec.errors)}" if spec.errors else "") + ".", "",
+               "| | min | median | max |", "|---|---|---|---|",
+               f"| level trim α [deg] | {float(a.min()):.3f} | {float(a.median()):.3f} | {float(a.max()):.3f} |",
+               f"| level trim δe [deg] | {float(d.min()):.2f} | {float(d.median()):.2f} | {float(d.max()):.2f} |",
+               f"| highest trimmable α [deg] | {float(high.nanquantile(0)):.2f} | {float(high.nanmedian()):.2f} | "
+               f"{float(high.nanquantile(1)):.2f} |", "",
+               f"{int(converged.sum())} of {B} trim level flight; the trimmable α range is contiguous for "
+               f"{int(r['contiguous'].sum())} of {B}.", ""]
+    markdown = "\n".join(md)
+    summary = {"condition": cond, "vehicle": cfg.vehicle.preset, "limit_deg": limit,
+               "curve": {"alpha_deg": alphas, "delta_e_deg": curve}, "presets": presets, "samples": samples,
+               "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)}
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_json(out_dir / "trim.json", summary)
+        write_atomic(out_dir / "trim.md", lambda tmp: tmp.write_text(markdown + "\n"))
     summary["markdown"] = markdown
     return summary
 

@@ -84,3 +84,29 @@ def test_command_line(tmp_path: Path) -> None:
     assert bad.returncode == 1
     assert "ConfigError: invalid config value condition.mach=3.0" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_trim_report_ranges_bracket_the_surface_limit(tmp_path: Path) -> None:
+    """report=trim: each trimmable range's ends are where the moment-trim elevon crosses the limit (checked with
+    pitch_trim_elevon at the end and one grid step beyond), the light vehicle's upper end lies between the
+    table's 2.5 and 3 deg (delta_e -19.4 and -22.7 deg), and the samples' level trims are real trims."""
+    import torch
+
+    from hsuav_torch.vehicle.trim import pitch_trim_elevon, trim
+
+    summary = analyze(_config(report="trim"), tmp_path)
+    assert (tmp_path / "trim.md").read_text().strip() == summary["markdown"].strip()
+    light = summary["presets"]["light"]
+    assert 2.5 < light["alpha_high_deg"] < 3.0 and light["contiguous"]
+    assert summary["presets"]["light_cg_at_mrc"]["alpha_high_deg"] == pytest.approx(12.0)
+    for name, r in summary["presets"].items():
+        if r["alpha_high_deg"] >= 12.0:
+            continue
+        edge = torch.tensor([r["alpha_high_deg"], r["alpha_high_deg"] + 0.01], dtype=torch.float64).deg2rad()
+        de = pitch_trim_elevon(H.WingedCone(name), edge)[0].rad2deg().abs()
+        assert float(de[0]) <= 20.0 < float(de[1]), name
+    s = summary["samples"]
+    assert s["n"] == 3 and s["level_converged"] == 3
+    plant = H.WingedCone("light", 3, H.UncertaintySpec({"aero": 0.2, "mass": 0.1, "inertia": 0.1}), 0)
+    assert s["level_alpha_deg"] == pytest.approx(trim(plant).alpha.rad2deg().tolist(), abs=1e-9)
+    assert all(lo < a < hi for lo, a, hi in zip(s["alpha_low_deg"], s["level_alpha_deg"], s["alpha_high_deg"]))

@@ -1,6 +1,6 @@
 """Screenshots of TensorBoard showing a run while it is still going (headless Chromium, loopback only).
 
-    python tools/tensorboard_screenshots.py [--out docs/figures/tensorboard] [--port 6123]
+    python tools/tensorboard_screenshots.py [--out docs/tensorboard] [--port 6123]
 
 Starts a 120 s run of the app (MLP, moderate uncertainty, 8 environments) in a temporary directory, serves it
 with TensorBoard on 127.0.0.1, waits until the run has streamed some seconds of flight, takes screenshots of
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=ROOT / "docs" / "figures" / "tensorboard")
+    p.add_argument("--out", type=Path, default=ROOT / "docs" / "tensorboard")
     p.add_argument("--port", type=int, default=6123)
     a = p.parse_args()
     browser = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -33,6 +33,7 @@ hydra:
         hsuav-analyze control=require                         fail unless python-control is installed
         hsuav-analyze report=closed_loop                      the closed loop linearised: eigenvalues, margins, sweeps
         hsuav-analyze report=closed_loop 'closed_loop.run=["scenario=paper"]' closed_loop.weights=off
+        hsuav-analyze report=trim uncertainty=moderate        the alpha range the elevons trim, per preset and sample
       'hsuav-analyze --cfg job' prints the resolved config; docs/analysis.md explains the method and the tables.
     template: |-
       ${hydra.help.header}
