@@ -64,6 +64,7 @@ from ..approximators import Approximator, Zero
 from ..control.dsc import LOOP_OUTPUTS, DynamicSurfaceController
 from ..errors import ArgumentError, ConfigError, LinearizationError, TrimError
 from ..experiment.config import ExperimentConfig
+from ..experiment.instantiate import build_scenario
 from ..experiment.simulation import as_experiment_config, build, controller_period
 from ..sim.closed_loop import commands_from_row
 from ..sim.faults import FaultSpec
@@ -607,8 +608,7 @@ def margins_sweep(cfg: ExperimentConfig | Any, key: str, values: Sequence[float]
     if key not in SWEEP_KEYS:
         raise ConfigError("sweep key", key, f"one of {list(SWEEP_KEYS)}")
     if key == "controller.tau2":
-        from ..sim.scenarios import get_scenario
-        if get_scenario(base.scenario.name, base.scenario.params).mode != "flight_path":
+        if build_scenario(base.scenario).mode != "flight_path":
             raise ConfigError("sweep key", key, "a key that acts in this scenario's mode: tau2 filters step 2's "
                               "virtual control in flight-path mode only (e.g. scenario=paper)")
     rows = []

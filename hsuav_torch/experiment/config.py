@@ -20,10 +20,10 @@ from ..errors import ConfigError
 from ..integrators import INTEGRATORS
 from ..sim.closed_loop import Envelope
 from ..sim.faults import SENSOR_CHANNELS, SURFACES, FaultSpec
-from ..sim.scenarios import SCENARIOS, get_scenario, validate_params
+from ..sim.scenarios import SCENARIOS
 from ..vehicle.uncertainty import UncertaintySpec
 from .grid import parameter_grid, point_config
-from .instantiate import approximator_arguments
+from .instantiate import approximator_arguments, build_scenario
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
@@ -88,12 +88,15 @@ class ApproximatorConfig:
 
 @dataclass
 class ScenarioConfig:
-    """A command scenario from :data:`hsuav_torch.sim.scenarios.SCENARIOS`, with its own parameters.
+    """A command scenario from :data:`hsuav_torch.sim.scenarios.SCENARIOS`, with its own parameters, or the user's own
+    by ``_target_`` (a callable taking ``params`` as keywords and returning a Scenario; ``name`` then labels it and
+    must not be a built-in's; :func:`~hsuav_torch.experiment.instantiate.build_scenario`).
 
     The scenario fixes the controller mode: ``attitude`` ([alpha, beta, mu] commands) or
     ``flight_path`` ([gamma, chi] commands through step 1)."""
 
     name: str = "manoeuvre"
+    _target_: str = ""
     mach: float = 15.0
     altitude: float = 33_528.0
     duration: float = 30.0
@@ -310,9 +313,10 @@ def validate(cfg: ExperimentConfig) -> None:
 
         if not torch.cuda.is_available():
             raise ConfigError("sim.device", s.device, "an available device (torch.cuda.is_available() is False)")
-    if cfg.scenario.name not in SCENARIOS:
-        raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}")
-    validate_params(cfg.scenario.name, cfg.scenario.params)
+    if not cfg.scenario._target_ and cfg.scenario.name not in SCENARIOS:
+        raise ConfigError("scenario.name", cfg.scenario.name, f"one of {sorted(SCENARIOS)}, or a scenario of your own "
+                          "by scenario._target_")
+    build_scenario(cfg.scenario)  # checks the built-in's params, or the user's callable, its keywords and result
     if not 4.0 <= cfg.scenario.mach <= 24.0:
         raise ConfigError("scenario.mach", cfg.scenario.mach, "in [4, 24], the range of the hypersonic fits")
     if not 0 <= cfg.scenario.altitude <= 80_000:
@@ -360,7 +364,7 @@ def validate(cfg: ExperimentConfig) -> None:
 def _validate_objective(cfg: ExperimentConfig) -> None:
     """``objective``: channels the scenario tracks, weights >= 0, and every period sampled when it prunes."""
     o = cfg.objective
-    mode = get_scenario(cfg.scenario.name, cfg.scenario.params).mode
+    mode = build_scenario(cfg.scenario).mode
     tracked = OBJECTIVE_CHANNELS if mode == "flight_path" else OBJECTIVE_CHANNELS[:3]
     if not o.channels or len(set(o.channels)) != len(o.channels):
         raise ConfigError("objective.channels", list(o.channels), f"distinct channels from {list(tracked)}")

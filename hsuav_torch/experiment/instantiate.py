@@ -1,4 +1,5 @@
-"""The approximators of a config, built by Hydra's ``instantiate``: a built-in ``kind`` or any class by ``_target_``.
+"""The approximators and the scenario of a config, built by Hydra's ``instantiate``: built-in or any callable by
+``_target_``.
 
 ``approximator.loop3.kind=rbf`` selects a registered class (:data:`hsuav_torch.approximators.APPROXIMATORS`);
 ``approximator.loop3._target_=my_module.MyApprox`` selects any importable
@@ -8,6 +9,10 @@ key of the loop that its signature names (following ``**kwargs`` to the base cla
 ...; ``seed`` when it takes one), the free-form keys of ``approximator.<loop>.params``, and a grid's
 per-environment values as tensors [B]. The constructors validate their arguments; an error names the loop's key
 (``approximator.loop3.gamma_w``).
+
+``scenario.name=paper`` selects a built-in scenario (:data:`hsuav_torch.sim.scenarios.SCENARIOS`);
+``scenario._target_=my_module.my_scenario`` any callable that takes ``scenario.params`` as keywords and returns a
+:class:`~hsuav_torch.sim.scenarios.Scenario` (``examples/scenarios/`` has one; :func:`build_scenario`).
 """
 
 from __future__ import annotations
@@ -18,18 +23,19 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import torch
 from hydra.errors import InstantiationException
-from hydra.utils import get_class, instantiate
+from hydra.utils import get_class, get_object, instantiate
 from torch import Tensor, nn
 
 from .._checks import describe
 from ..approximators import APPROXIMATOR_PARAMETERS, Approximator, get_approximator
 from ..control.dsc import LOOP_OUTPUTS
 from ..errors import ConfigError, HsuavError
+from ..sim.scenarios import SCENARIOS, Scenario, get_scenario
 
 if TYPE_CHECKING:  # the schema imports this module (its validation builds no approximator, it checks their classes)
-    from .config import LoopApproximatorConfig
+    from .config import LoopApproximatorConfig, ScenarioConfig
 
-__all__ = ["approximator_class", "approximator_arguments", "build_approximators"]
+__all__ = ["approximator_class", "approximator_arguments", "build_approximators", "build_scenario"]
 
 # Keys of a loop's config that the controller reads, not the approximator.
 _CONTROLLER_KEYS = {"kind", "_target_", "inputs", "scales", "freeze_on_saturation", "adapt", "params"}
@@ -120,3 +126,35 @@ def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size:
                 raise cause from None
             raise
     return out
+
+
+def build_scenario(cfg: ScenarioConfig) -> Scenario:
+    """The scenario of ``cfg`` (the config's ``scenario`` node): the built-in ``name`` with its checked ``params``
+    (:func:`~hsuav_torch.sim.scenarios.get_scenario`), or, with ``_target_``, that callable instantiated by Hydra
+    with ``params`` as keywords. Errors name ``scenario._target_`` (does not import, raises, returns no Scenario),
+    ``scenario.params`` (a keyword it does not take) or ``scenario.name`` (a built-in's name on a user's scenario,
+    which would mislabel the run)."""
+    if not cfg._target_:
+        return get_scenario(cfg.name, cfg.params)
+    if cfg.name in SCENARIOS:
+        raise ConfigError("scenario.name", cfg.name, f"a name of its own for scenario._target_={cfg._target_} (not a "
+                          f"built-in's, {sorted(SCENARIOS)}), e.g. scenario.name=mine")
+    try:
+        get_object(cfg._target_)
+    except Exception as err:  # Hydra's ImportError / ValueError say what is missing
+        raise ConfigError("scenario._target_", cfg._target_, f"an importable callable (module.function on the Python "
+                          f"path): {str(err).splitlines()[0]}") from None
+    try:
+        scenario = instantiate({"_target_": cfg._target_, **cfg.params}, _convert_="all")
+    except InstantiationException as err:
+        cause = err.__cause__
+        if isinstance(cause, HsuavError):
+            raise cause from None
+        if isinstance(cause, TypeError):  # a keyword the callable does not take, or one it needs
+            raise ConfigError("scenario.params", dict(cfg.params), f"the keywords of {cfg._target_}: {cause}") from None
+        raise ConfigError("scenario._target_", cfg._target_, f"a callable that builds the scenario: it raised "
+                          f"{type(cause).__name__}: {cause}") from None
+    if not isinstance(scenario, Scenario):
+        raise ConfigError("scenario._target_", cfg._target_, f"a callable returning a hsuav_torch.sim.scenarios."
+                          f"Scenario, not {type(scenario).__name__}")
+    return scenario

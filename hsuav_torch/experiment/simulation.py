@@ -26,13 +26,13 @@ from ..sim.feasibility import Feasibility, screen
 from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
 from ..sim.plant import ActuatedPlant
 from ..sim.result import SignalRecorder, SimResult
-from ..sim.scenarios import get_scenario
+from ..sim.scenarios import check_commands
 from ..vehicle import ActuatorParams, WingedCone, trim
 from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, stacked
 from .budget import check_memory
 from .config import ExperimentConfig, batch_size, env_ids, run_duration, uncertainty_spec, validate
 from .grid import ParameterGrid, parameter_grid
-from .instantiate import build_approximators
+from .instantiate import build_approximators, build_scenario
 
 __all__ = ["simulate", "as_experiment_config", "build", "command_limits", "controller_period"]
 
@@ -90,7 +90,8 @@ def build(cfg: ExperimentConfig):
                          uncertainty_spec(cfg), seed,
                          cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
-    scenario = get_scenario(cfg.scenario.name, cfg.scenario.params)
+    scenario = build_scenario(cfg.scenario)
+    check_commands(scenario, tr, run_duration(cfg), "scenario._target_" if cfg.scenario._target_ else "scenario.name")
     act = ActuatorParams(**vars(cfg.actuator))
     faults = Faults(cfg.faults, B, dtype, vehicle.device, seed, ids)
     plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)

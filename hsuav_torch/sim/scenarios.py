@@ -12,7 +12,12 @@ trims that range) and ``climb_turn`` (flight-path mode: a climb and a heading ch
 steps if given). Every scenario's timing and amplitudes are our choices: the paper gives no initial condition,
 command, duration or uncertainty for its Figs. 1-7, only the gains.
 
-Each scenario's ``scenario.params`` have a schema, a dataclass (:class:`ManoeuvreParams`,
+A scenario of the user's own, in the user's own module, is any callable that takes its parameters as keywords and
+returns a :class:`Scenario` (``scenario._target_=my_module.my_scenario``, built by Hydra's ``instantiate`` in the
+experiment layer; ``examples/scenarios/`` has one); :func:`check_commands` checks what its commands return before
+a run.
+
+Each built-in scenario's ``scenario.params`` have a schema, a dataclass (:class:`ManoeuvreParams`,
 :class:`EnvelopeParams`, :class:`PaperParams`, :class:`TurnParams`, :class:`ClimbTurnParams`): an unknown name,
 a wrong type or a bad value raises
 :class:`~hsuav_torch.errors.ConfigError` naming ``scenario.params.<name>`` when the scenario is built,
@@ -30,7 +35,12 @@ from ..errors import ConfigError
 from ..vehicle.trim import TrimResult
 
 __all__ = ["Scenario", "ScenarioType", "ManoeuvreParams", "EnvelopeParams", "PaperParams", "TurnParams",
-           "ClimbTurnParams", "SCENARIOS", "parse_params", "validate_params", "get_scenario"]
+           "ClimbTurnParams", "SCENARIOS", "MODES", "COMMANDS", "parse_params", "validate_params", "get_scenario",
+           "check_commands"]
+
+COMMANDS = {"attitude": ("alpha_c", "beta_c", "mu_c", "V_c"), "flight_path": ("gamma_c", "chi_c", "beta_c", "V_c")}
+"""The commands a scenario's ``commands(t, trim)`` returns in each controller mode (rad; ``V_c`` m/s)."""
+MODES = tuple(COMMANDS)
 
 D = math.radians
 _PREFIX = "scenario.params"
@@ -129,6 +139,32 @@ class Scenario:
     mode: str
     description: str
     commands: Callable[[float, TrimResult], dict[str, float]]
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError("scenario.mode", self.mode, f"a controller mode, one of {list(MODES)}")
+        if not callable(self.commands):
+            raise ConfigError("scenario.commands", self.commands, "a callable (t [s], trim) -> dict of commands")
+
+
+def check_commands(scenario: Scenario, tr: TrimResult, duration: float, key: str = "scenario") -> None:
+    """Check, before a run, that ``scenario.commands`` gives every command of its mode (:data:`COMMANDS`) as a finite
+    number at the start, the middle and the end of ``duration`` (s). Raises
+    :class:`~hsuav_torch.errors.ConfigError` naming ``key`` (e.g. ``scenario._target_``) and what was returned."""
+    need = COMMANDS[scenario.mode]
+    for t in (0.0, duration / 2, duration):
+        try:
+            got = scenario.commands(t, tr)
+        except Exception as err:
+            raise ConfigError(key, scenario.name, f"commands(t, trim) that can be called: at t = {t:g} s it raised "
+                              f"{type(err).__name__}: {err}") from err
+        if not isinstance(got, Mapping) or any(k not in got for k in need):
+            raise ConfigError(key, scenario.name, f"commands(t, trim) returning a dict with {list(need)} "
+                              f"({scenario.mode} mode); at t = {t:g} s it returned {got!r}")
+        bad = [k for k in need if not (isinstance(got[k], (int, float)) and math.isfinite(got[k]))]
+        if bad:
+            raise ConfigError(key, scenario.name, f"finite commands (float; rad, m/s): at t = {t:g} s "
+                              + ", ".join(f"{k} = {got[k]!r}" for k in bad))
 
 
 @dataclass
