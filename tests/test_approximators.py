@@ -204,3 +204,26 @@ def test_bad_options_name_the_key() -> None:
         MLP(2, 1, 1, gamma_w=-1.0)
     with pytest.raises(ConfigError, match="approximator.activation"):
         MLP(2, 1, 1, activation="relu")
+
+
+@pytest.mark.parametrize("kind", sorted(APPROXIMATORS))
+def test_law_is_pure_and_is_what_adapt_applies(kind: str) -> None:
+    """law(weights, X, z, dt) changes neither its inputs nor the buffers; adapt leaves the buffers equal to what it
+    returned, with their storage kept; functional_call evaluates N at the returned weights as the adapted net does."""
+    g = torch.Generator().manual_seed(3)
+    X, z = torch.randn(4, 3, generator=g, dtype=torch.float64), torch.randn(4, 3, generator=g, dtype=torch.float64)
+    net = get_approximator(kind)(3, 3, 4)
+    for _ in range(3):  # away from the initial weights, so that every term of the law acts
+        net.adapt(X, 0.1 * z, DT)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    weights = net.adapted()
+    new = net.law(weights, X, z, DT, torch.tensor([True, True, False, True]))
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())  # pure
+    assert set(new) == set(net._gains()) and all(new[k].shape == weights[k].shape for k in new)
+    N_new = torch.func.functional_call(net, new, (X,))
+    storage = {k: v.data_ptr() for k, v in net.adapted().items()}
+    net.adapt(X, z, DT, torch.tensor([True, True, False, True]))
+    for k, v in net.adapted().items():
+        assert torch.equal(v, new[k]) and v.data_ptr() == storage[k], k
+        assert torch.equal(v[2], before[k][2]), k  # inactive environment kept
+    torch.testing.assert_close(net(X), N_new, rtol=0, atol=0)

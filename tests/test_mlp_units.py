@@ -48,7 +48,7 @@ def test_default_init_gives_distinct_regressors_where_uniform_gives_one_half() -
         V = net.V_init  # [n_in + 1, n_h]
         reg[name] = np.array([[_regressor_by_hand(float(V[:n_in, j] @ x + V[n_in, j])) for j in range(n_h)]
                               for x in X])  # [200, n_h]
-        xb, a, S, dS = net._hidden(X[:1])
+        xb, a, S, dS = net._hidden(X[:1], net.V)
         assert (S - dS * a)[0].tolist() == pytest.approx(reg[name][0].tolist(), rel=1e-12)  # the module's own
     at_trim = reg["new"][0]
     assert at_trim.tolist() == pytest.approx([_regressor_by_hand(-4.0 * (n_h - 2 * j - 1) / n_h) for j in range(n_h)],

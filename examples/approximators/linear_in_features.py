@@ -6,8 +6,8 @@ Select it for any loop without editing hsuav_torch, with this directory on the P
         approximator.loop3._target_=linear_in_features.LinearInFeatures
 
 The contract (hsuav_torch.approximators.base.Approximator): per-environment weights as buffers with a leading
-batch dimension, ``forward(X) -> N``, ``adapt(X, z, dt, active)`` advancing them by the adaptive law,
-``robust(X, z) -> v``, and ``_gains()`` naming the adapted buffers with their gains (what the logs and the Lyapunov
+batch dimension, ``forward(X) -> N``, ``law(weights, X, z, dt, active) -> new weights`` (the adaptive law, pure:
+the base class's ``adapt`` applies it to the buffers in place), ``robust(X, z) -> v``, and ``_gains()`` naming the adapted buffers with their gains (what the logs and the Lyapunov
 value read). The constructor takes (n_in, n_out, batch_size) and any config key of the loop it names in its
 signature (gamma_w, sigma_w, eta, c0, ..., and keys of its own through ``approximator.<loop>.params``).
 """
@@ -48,11 +48,11 @@ class LinearInFeatures(Approximator):
     def forward(self, X: Tensor) -> Tensor:
         return (self.regressor(X).unsqueeze(-1) * self.W).sum(1)
 
-    @torch.no_grad()
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        S = self.regressor(X)
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        W, S = weights["W"], self.regressor(X)
         k = self._rate_scale(S, dt, self.gamma_w, active)
-        self.W += k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
+        return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:

@@ -23,9 +23,11 @@ class Approximator(nn.Module):
     """Base class of the neural approximators N(X) of the backstepping steps.
 
     Every weight is a buffer with a leading batch dimension (one set per environment, so each
-    Monte-Carlo sample adapts on its own). ``forward`` evaluates N(X); ``adapt`` advances the
-    weights by one controller period with the closed-form adaptive law, in place; ``robust`` gives the
-    matching robust term. No optimizer ever touches the weights: a run is simulated without autograd
+    Monte-Carlo sample adapts on its own). ``forward`` evaluates N(X); ``law`` is the closed-form adaptive law
+    over one controller period written once, as a pure function from the adapted weights (name -> tensor) to their
+    new values; ``adapt`` applies it to the buffers in place (what the closed loop runs); ``robust`` gives the
+    matching robust term. Since the weights are buffers, ``torch.func.functional_call(net, weights, (X,))``
+    evaluates N(X) at any weights, e.g. the ones ``law`` returned. No optimizer ever touches the weights: a run is simulated without autograd
     (``torch.inference_mode``), and where a gradient of a closed-loop cost with respect to the gains is
     taken (an analysis, with autograd on) it flows through the laws as the closed loop runs them. The laws are written for error dynamics
     ``z_dot = -k z + Delta(X) - N(X) - v + ...`` (``shared/DESIGN.md`` s. 4): N approximates Delta.
@@ -75,9 +77,21 @@ class Approximator(nn.Module):
         """N(X): [B, n_in] -> [B, n_out]."""
         raise NotImplementedError
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:  # pragma: no cover
-        """Advance the weights by ``dt`` (s) with the adaptive law; ``active`` [B] bool freezes the others."""
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:  # pragma: no cover - abstract
+        """The adaptive law: the weights after ``dt`` (s) from ``weights`` (every adapted buffer, :meth:`adapted`),
+        inputs X [B, n_in] and error z [B, n_out]; ``active`` [B] bool keeps the others' weights. Pure: no input
+        and no buffer is changed."""
         raise NotImplementedError
+
+    def adapted(self) -> dict[str, Tensor]:
+        """The adapted weights, name -> buffer (the names of ``_gains()``), as :meth:`law` takes them."""
+        return {name: getattr(self, name) for name in self._gains()}
+
+    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
+        """Advance the weights by ``dt`` (s) with :meth:`law`, in place (the buffers keep their storage)."""
+        for name, w in self.law(self.adapted(), X, z, dt, active).items():
+            getattr(self, name).copy_(w)
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:  # pragma: no cover - abstract
         """Robust term v [B, n_out] for inputs X [B, n_in] and error z [B, n_out]."""

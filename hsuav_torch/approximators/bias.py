@@ -34,10 +34,11 @@ class AdaptiveBias(Approximator):
     def forward(self, X: Tensor) -> Tensor:
         return self.W[:, 0, :].expand(X.shape[0], self.n_out)
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        S = X.new_ones(X.shape[0], 1)
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        W, S = weights["W"], X.new_ones(X.shape[0], 1)
         k = self._rate_scale(S, dt, self.gamma_w, active)
-        self.W += k * (z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
+        return {"W": W + k * (z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:

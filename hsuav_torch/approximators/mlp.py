@@ -147,9 +147,10 @@ class MLP(Approximator):
     def _deviation(self, name: str) -> Tensor:
         return self.V - self.V_init if name == "V" else self.W
 
-    def _hidden(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def _hidden(self, X: Tensor, V: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """(Xb = [X; 1] [B, n_in + 1], a = V^T Xb, S(a), S'(a) [B, n_h]) at the hidden weights V."""
         xb = torch.cat((X, torch.ones_like(X[:, :1])), dim=-1)  # [B, n_in + 1]
-        a = small_sum(xb.unsqueeze(-1) * self.V, 1)  # V^T Xb (elementwise products: fusable, no batched GEMM)
+        a = small_sum(xb.unsqueeze(-1) * V, 1)  # V^T Xb (elementwise products: fusable, no batched GEMM)
         return (xb, a, *self._activation(a))
 
     def _activation(self, a: Tensor) -> tuple[Tensor, Tensor]:
@@ -161,23 +162,23 @@ class MLP(Approximator):
         return S, 1.0 - S * S
 
     def forward(self, X: Tensor) -> Tensor:
-        _, _, S, _ = self._hidden(X)
+        _, _, S, _ = self._hidden(X, self.V)
         return small_sum(S.unsqueeze(-1) * self.W, 1)
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        xb, a, S, dS = self._hidden(X)
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        W, V = weights["W"], weights["V"]
+        xb, a, S, dS = self._hidden(X, V)
         kw = self._rate_scale(S, dt, self.gamma_w, active)
         kv = self._rate_scale(S, dt, self.gamma_v, active)
-        wz = small_sum(self.W * z.unsqueeze(1), -1)  # W z
-        dW = kw * ((S - dS * a).unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
-        dV = kv * (xb.unsqueeze(-1) * (dS * wz).unsqueeze(1) - self._leak(z, self.sigma_v) * self.V)
-        self.W += dW  # in place, eager and compiled alike: the buffers keep their (batch-last) storage
-        self.V += dV
+        wz = small_sum(W * z.unsqueeze(1), -1)  # W z
+        return {"W": W + kw * ((S - dS * a).unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W),
+                "V": V + kv * (xb.unsqueeze(-1) * (dS * wz).unsqueeze(1) - self._leak(z, self.sigma_v) * V)}
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        xb, a, _, dS = self._hidden(X)
+        xb, a, _, dS = self._hidden(X, self.V)
         sw = small_sum(small_sum((dS.unsqueeze(-1) * self.W).pow(2), -1), 1)  # |S' W|_F^2
         gain = (small_sum(xb.pow(2), 1) * sw + small_sum((dS * a).pow(2), 1) + self.c0) / self.eta
         return z * gain.unsqueeze(-1)

@@ -53,17 +53,18 @@ class RBF(Approximator):
         return {"W": self.gamma_w}
 
     def basis(self, X: Tensor) -> Tensor:
-        """S(X) [B, n_c]."""
+        """S(X) [B, n_c] (the centres and widths are fixed)."""
         d2 = (X.unsqueeze(1) - self.centres).pow(2).sum(-1)
         return torch.exp(-d2 / self.widths.pow(2))
 
     def forward(self, X: Tensor) -> Tensor:
         return torch.einsum("bc,bco->bo", self.basis(X), self.W)
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        S = self.basis(X)
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        W, S = weights["W"], self.basis(X)
         k = self._rate_scale(S, dt, self.gamma_w, active)
-        self.W += k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * self.W)
+        return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:

@@ -66,42 +66,42 @@ class FullyTunedRBF(Approximator):
         ref = {"C": self.c_init, "Wd": self.w_init}.get(name)
         return getattr(self, name) if ref is None else getattr(self, name) - ref
 
-    def _terms(self, X: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        diff = X.unsqueeze(1) - self.C  # [B, n_c, n_in]
+    def _terms(self, X: Tensor, C: Tensor, Wd: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """(S [B, n_c], dS/dc [B, n_c, n_in], dS/dw [B, n_c], S'_c c + S'_w w [B, n_c]) at centres C, widths Wd."""
+        diff = X.unsqueeze(1) - C  # [B, n_c, n_in]
         d2 = diff.pow(2).sum(-1)  # [B, n_c]
-        inv_w2 = self.Wd.pow(-2)
+        inv_w2 = Wd.pow(-2)
         S = torch.exp(-d2 * inv_w2)
         dS_dc = 2.0 * (S * inv_w2).unsqueeze(-1) * diff  # [B, n_c, n_in]
-        dS_dw = 2.0 * S * d2 * inv_w2 / self.Wd  # [B, n_c]
-        return S, dS_dc, dS_dw, (dS_dc * self.C).sum(-1) + dS_dw * self.Wd
+        dS_dw = 2.0 * S * d2 * inv_w2 / Wd  # [B, n_c]
+        return S, dS_dc, dS_dw, (dS_dc * C).sum(-1) + dS_dw * Wd
 
     def basis(self, X: Tensor) -> Tensor:
         """S(X) [B, n_c] at the current centres and widths."""
-        return self._terms(X)[0]
+        return self._terms(X, self.C, self.Wd)[0]
 
     def forward(self, X: Tensor) -> Tensor:
         return torch.einsum("bc,bco->bo", self.basis(X), self.W)
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        S, dS_dc, dS_dw, lin = self._terms(X)
-        a = torch.einsum("bco,bo->bc", self.W, z)  # W z [B, n_c]
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        W, C, Wd = weights["W"], weights["C"], weights["Wd"]
+        S, dS_dc, dS_dw, lin = self._terms(X, C, Wd)
+        a = torch.einsum("bco,bo->bc", W, z)  # W z [B, n_c]
         kw = self._rate_scale(S, dt, self.gamma_w, active)
         kc = self._rate_scale(S, dt, self.gamma_c, active)
         ks = self._rate_scale(S, dt, self.gamma_s, active).view(-1, 1)
         leak_w = self._leak(z, self.sigma_w)
         leak_c = self._leak(z, self.sigma_c)
         leak_s = self._leak(z, self.sigma_s).view(-1, 1)
-        dW = kw * ((S - lin).unsqueeze(-1) * z.unsqueeze(1) - leak_w * self.W)
-        dC = kc * (a.unsqueeze(-1) * dS_dc - leak_c * (self.C - self.c_init))
-        dWd = ks * (a * dS_dw - leak_s * (self.Wd - self.w_init))
-        self.W += dW
-        self.C += dC
-        self.Wd.copy_((self.Wd + dWd).clamp(min=self.min_width))
+        return {"W": W + kw * ((S - lin).unsqueeze(-1) * z.unsqueeze(1) - leak_w * W),
+                "C": C + kc * (a.unsqueeze(-1) * dS_dc - leak_c * (C - self.c_init)),
+                "Wd": (Wd + ks * (a * dS_dw - leak_s * (Wd - self.w_init))).clamp(min=self.min_width)}
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        S, dS_dc, dS_dw, lin = self._terms(X)
+        S, dS_dc, dS_dw, lin = self._terms(X, self.C, self.Wd)
         # W^T S'_c and W^T S'_w with S' block-diagonal (each centre's own derivative): entries W_co dS_c/d.
         w2 = self.W.pow(2).sum(-1)  # [B, n_c]
         jc = (w2 * dS_dc.pow(2).sum(-1)).sum(1)

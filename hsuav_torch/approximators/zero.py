@@ -21,8 +21,9 @@ class Zero(Approximator):
     def forward(self, X: Tensor) -> Tensor:
         return X.new_zeros(X.shape[0], self.n_out)
 
-    def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
-        return None
+    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
+            ) -> dict[str, Tensor]:
+        return {}  # nothing adapts
 
     def robust(self, X: Tensor, z: Tensor) -> Tensor:
         return torch.zeros_like(z)
