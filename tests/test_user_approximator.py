@@ -81,3 +81,11 @@ def test_a_constructor_error_names_the_loop_key(on_path: None, monkeypatch) -> N
     with pytest.raises(ConfigError) as err:
         build(cfg)
     assert err.value.key == "approximator.loop3.bias"
+
+
+def test_a_constructor_error_on_a_params_key_names_it_under_params() -> None:
+    """A bad value set under approximator.<loop>.params is reported with that key, where the user set it."""
+    cfg = _cfg(kind="mlp", params={"init_gain": -1.0})
+    with pytest.raises(ConfigError) as err:
+        build(as_experiment_config(cfg))
+    assert err.value.key == "approximator.loop3.params.init_gain"

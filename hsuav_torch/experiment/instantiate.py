@@ -119,9 +119,10 @@ def build_approximators(loops: Mapping[str, LoopApproximatorConfig], batch_size:
             out[loop] = instantiate(node, len(cfg.inputs), n_out, batch_size, dtype=dtype, device=device, **tensors)
         except InstantiationException as err:  # the constructor's own error, with the loop's key
             cause = err.__cause__
-            if isinstance(cause, ConfigError):
+            if isinstance(cause, ConfigError):  # a key of the loop's params is named where the user set it
                 name = cause.key.rpartition(".")[2]
-                raise ConfigError(f"{prefix}.{name}", cause.value, cause.expected) from None
+                where = f"{prefix}.params.{name}" if name in cfg.params else f"{prefix}.{name}"
+                raise ConfigError(where, cause.value, cause.expected) from None
             if isinstance(cause, HsuavError):
                 raise cause from None
             raise
