@@ -297,3 +297,25 @@ def test_period_inputs_and_outputs_keep_one_layout(batch: int) -> None:
     for leaves in (s, period.u_trim, out["s"], out["u_meas"]):
         for t in pytree.tree_leaves(leaves):
             assert t.shape == (batch,) and t.stride() == (1,)
+
+
+def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) -> None:
+    """The plant's derivatives with every structured error term (uncertainty=structured's amplitudes, x 4 so that
+    each term acts visibly) with the compile-time branches taken, against the eager ones; the terms change them.
+    (A compiled run with them, experiment=envelope at B = 2, equalled the eager one to 1e-13 in x, session 10.)"""
+    from hsuav_torch.vehicle.uncertainty import STRUCTURED_ERRORS
+
+    B, g = 16, torch.Generator().manual_seed(5)
+    errors = {"dCm_alpha": 0.08, "dCm_alpha2": 1.2, "dCm_bump": 1.2e-3, "dCm_q": 0.4, "dCl_beta": 0.04,
+              "dCn_beta": 0.08, "dCn_r": 0.8, "control_loss": 0.6}
+    assert set(errors) == set(STRUCTURED_ERRORS)
+    plant = H.WingedCone("takeoff", B, H.UncertaintySpec({"x_cg": 0.1}, errors=errors), seed=3)
+    tr = H.trim(plant.nominal(1))
+    x = H.named(H.VehicleState, tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g))
+    u = H.named(H.ControlInput, tr.u.expand(B, 4) + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g))
+    eager = H.stacked(plant.derivatives(x, u))
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    written = H.stacked(plant.derivatives(x, u))
+    torch.testing.assert_close(written, eager, rtol=1e-10, atol=1e-12)  # sums in another order: 1e-11 relative
+    plain = H.stacked(H.WingedCone("takeoff", B, H.UncertaintySpec({"x_cg": 0.1}), seed=3).derivatives(x, u))
+    assert (written - plain)[:, 9:].abs().amax(0).min() > 0  # p, q, r rates: every environment's errors act
