@@ -191,7 +191,8 @@ class ManoeuvreParams:
     """
 
     # +-0.25 deg about trim: under +-20 % aerodynamic uncertainty the least trimmable of 64 sampled vehicles
-    # reaches -20 deg of elevon at alpha = 1.45 deg, 0.3 deg above the nominal trim (docs/results.md).
+    # reaches -20 deg of elevon at alpha = 1.43 deg, 0.28 deg above the nominal trim (docs/results.md, "Flight
+    # envelope": hsuav-analyze report=trim uncertainty=moderate samples=64).
     alpha_steps_deg: list[list[float]] = field(default_factory=lambda: [[2.0, 0.25], [10.0, -0.25], [18.0, 0.0]])
     alpha_sine_deg: float = 0.15
     sine_period: float = 5.0
@@ -229,7 +230,7 @@ class EnvelopeParams(ManoeuvreParams):
     selects the vehicle, the controller's alpha limits and the uncertainty together. The sideslip doublet and the
     bank reversals fly where the elevons have travel left for roll (a reversal needs ~5 deg of differential elevon
     on top of the pitch trim): designs with them at alpha = 3-3.25 deg saturated one elevon in the reversal and lost
-    2-5 of 8 uncertain vehicles whatever the approximator (docs/results.md).
+    2-5 of 8 uncertain vehicles whatever the approximator (measured while the scenario was designed, session 9).
     """
 
     alpha_steps_deg: list[list[float]] = field(default_factory=lambda: [[2.0, 1.5], [7.0, 3.0], [12.0, 2.25]])
