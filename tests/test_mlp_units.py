@@ -68,8 +68,9 @@ def test_init_options_are_validated_and_name_the_key() -> None:
     cfg = H.ExperimentConfig()
     cfg.approximator.loop3.params = {"init": "xavier"}
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
-    with pytest.raises(ConfigError, match=r"approximator\.loop3\.init.*params\.init"):
+    with pytest.raises(ConfigError) as err:  # named where it was set, under params
         build_approximators(loops, 1, 0, torch.float64, torch.device("cpu"))
+    assert err.value.key == "approximator.loop3.params.init"
 
 
 def test_init_is_seeded_and_the_same_for_every_environment_of_a_seed() -> None:
