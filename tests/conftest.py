@@ -1,8 +1,10 @@
-"""Shared fixtures: the test vectors of shared/test_vectors.md and a trimmed default vehicle."""
+"""Shared fixtures: the test vectors of shared/test_vectors.md, a trimmed default vehicle, the examples on the path."""
 
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -23,6 +25,23 @@ def tv_state() -> tuple[torch.Tensor, torch.Tensor]:
 @pytest.fixture(scope="session")
 def trim_default() -> H.TrimResult:
     return H.trim(H.WingedCone())
+
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"  # approximators/, scenarios/: code of a user's own, outside the package
+
+
+@pytest.fixture
+def on_path(monkeypatch) -> None:
+    """The example directories on sys.path, as PYTHONPATH puts them for a user."""
+    for sub in ("approximators", "scenarios"):
+        monkeypatch.syspath_prepend(str(EXAMPLES / sub))
+
+
+def examples_env() -> dict[str, str]:
+    """The environment of a subprocess with the example directories on PYTHONPATH."""
+    dirs = [str(EXAMPLES / sub) for sub in ("approximators", "scenarios")]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (*dirs, os.environ.get("PYTHONPATH"))))}
 
 
 def deg(v: float) -> float:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,18 +11,13 @@ import pytest
 import torch
 
 import hsuav_torch as H
+from conftest import ROOT, examples_env
 from hsuav_torch.experiment.config import ExperimentConfig
 from hsuav_torch.errors import ConfigError
 from hsuav_torch.experiment.simulation import as_experiment_config, build
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples" / "approximators"
 TARGET = "linear_in_features.LinearInFeatures"
 
-
-@pytest.fixture
-def on_path(monkeypatch) -> None:
-    monkeypatch.syspath_prepend(str(EXAMPLES))
 
 
 def _cfg(**loop3: object) -> ExperimentConfig:
@@ -48,7 +42,7 @@ def test_user_approximator_by_target_adapts_in_the_loop(on_path: None) -> None:
 
 
 def test_user_approximator_from_the_command_line(tmp_path: Path) -> None:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(EXAMPLES), os.environ.get("PYTHONPATH"))))}
+    env = examples_env()
     proc = subprocess.run([sys.executable, "-m", "hsuav_torch.run", f"approximator.loop3._target_={TARGET}",
                            "sim.duration=0.2", "logger=none", f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=600)

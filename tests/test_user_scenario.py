@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,19 +13,14 @@ import pytest
 import torch
 
 import hsuav_torch as H
+from conftest import ROOT, examples_env
 from hsuav_torch.errors import ConfigError
 from hsuav_torch.experiment.config import ExperimentConfig
 from hsuav_torch.experiment.simulation import as_experiment_config
 from hsuav_torch.sim.scenarios import Scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples" / "scenarios"
 TARGET = "pitch_doublet.pitch_doublet"
 
-
-@pytest.fixture
-def on_path(monkeypatch) -> None:
-    monkeypatch.syspath_prepend(str(EXAMPLES))
 
 
 def _cfg(target: str = TARGET, name: str = "pitch_doublet", **params: object) -> ExperimentConfig:
@@ -51,7 +45,7 @@ def test_user_scenario_commands_are_flown(on_path: None) -> None:
 
 
 def test_user_scenario_from_the_command_line(tmp_path: Path) -> None:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(EXAMPLES), os.environ.get("PYTHONPATH"))))}
+    env = examples_env()
     proc = subprocess.run([sys.executable, "-m", "hsuav_torch.run", f"scenario._target_={TARGET}",
                            "scenario.name=pitch_doublet", "+scenario.params.width=0.1", "sim.duration=0.3",
                            "logger=none", f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True,
