@@ -57,8 +57,10 @@ def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mlp", "rbf"])
 def test_neural_approximators_reduce_alpha_error(monte_carlo, kind: str) -> None:
+    """On the feasible vehicles the adapting MLP and RBF leave at most a quarter of the nominal DSC's mean RMS alpha
+    error (docs/results.md: 0.0021 and 0.0028 against 0.030 deg over 3 seeds); frozen weights leave 0.8 of it."""
     ok = monte_carlo(kind)["feasible"] > 0.5
-    assert monte_carlo(kind)["alpha_rms_deg"][ok].mean() < monte_carlo("none")["alpha_rms_deg"][ok].mean()
+    assert monte_carlo(kind)["alpha_rms_deg"][ok].mean() < 0.25 * monte_carlo("none")["alpha_rms_deg"][ok].mean()
 
 
 @pytest.mark.slow
@@ -79,11 +81,15 @@ def test_adaptation_is_what_reduces_the_error(kind: str) -> None:
 
 @pytest.mark.slow
 def test_paper_scenario_tracks_gamma() -> None:
+    """The gamma ramp to 1 deg (4 moderate vehicles, seed 0, 30 s) ends within 0.005 deg of the command with a gamma
+    RMS below 0.01 deg on every vehicle: measured 0.0005-0.002 deg and 0.0037-0.0057 deg. Tolerances a controller
+    without step 1's approximator does not meet: with loop1 off the same vehicles end 0.003-0.016 deg off with an RMS
+    up to 0.021 deg (a lift error leaves a path bias that steps 2-3 cannot remove, DESIGN.md s. 3)."""
     r = simulate(_cfg("mlp", scenario="paper", duration=30.0, batch=4, log_dt=0.1))
     assert r.metrics["diverged"].sum().item() == 0
     gamma = r.signal("x", "gamma")[-1]
-    assert torch.allclose(gamma, torch.full_like(gamma, math.radians(1.0)), atol=math.radians(0.1))
-    assert float(r.metrics["gamma_rms_deg"].max()) < 0.1
+    assert torch.allclose(gamma, torch.full_like(gamma, math.radians(1.0)), atol=math.radians(0.005))
+    assert float(r.metrics["gamma_rms_deg"].max()) < 0.01
 
 
 def test_single_environment_nominal_run_is_accurate() -> None:
