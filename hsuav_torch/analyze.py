@@ -41,6 +41,7 @@ from .analysis.closed_loop_linear import (CHANNELS, adapted_approximators, linea
 from .analysis.linearize import OUTPUTS
 from .analysis.trim_envelope import elevon_curve, trimmable_range
 from .experiment.config import UncertaintyConfig, VehicleConfig
+from .experiment.instantiate import build_uncertainty
 from .errors import ConfigError, HsuavError
 from .experiment.outputs import write_atomic, write_json
 from .vehicle import PRESETS, STATE_NAMES, ControlInput, UncertaintySpec, VehicleState, WingedCone, named
@@ -212,12 +213,7 @@ def validate(cfg: AnalyzeConfig) -> None:
 
 
 def _uncertainty(cfg: AnalyzeConfig) -> UncertaintySpec:
-    u = cfg.uncertainty
-    try:
-        overrides = {int(k): dict(v) for k, v in u.overrides.items()}
-    except ValueError:
-        raise ConfigError("uncertainty.overrides", dict(u.overrides), "environment indices as keys") from None
-    return UncertaintySpec(dict(u.ranges), u.distribution, overrides, dict(u.errors))
+    return build_uncertainty(cfg.uncertainty)
 
 
 def _condition(cfg: AnalyzeConfig) -> dict:

@@ -28,19 +28,19 @@ def trim_default() -> H.TrimResult:
 
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples"  # approximators/, scenarios/: code of a user's own, outside the package
+EXAMPLES = ROOT / "examples"  # approximators/, scenarios/, uncertainty/: code of a user's own, outside the package
 
 
 @pytest.fixture
 def on_path(monkeypatch) -> None:
     """The example directories on sys.path, as PYTHONPATH puts them for a user."""
-    for sub in ("approximators", "scenarios"):
+    for sub in ("approximators", "scenarios", "uncertainty"):
         monkeypatch.syspath_prepend(str(EXAMPLES / sub))
 
 
 def examples_env() -> dict[str, str]:
     """The environment of a subprocess with the example directories on PYTHONPATH."""
-    dirs = [str(EXAMPLES / sub) for sub in ("approximators", "scenarios")]
+    dirs = [str(EXAMPLES / sub) for sub in ("approximators", "scenarios", "uncertainty")]
     return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (*dirs, os.environ.get("PYTHONPATH"))))}
 
 

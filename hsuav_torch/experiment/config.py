@@ -23,7 +23,7 @@ from ..sim.faults import SENSOR_CHANNELS, SURFACES, FaultSpec
 from ..sim.scenarios import SCENARIOS
 from ..vehicle.uncertainty import UncertaintySpec
 from .grid import parameter_grid, point_config
-from .instantiate import approximator_arguments, build_scenario
+from .instantiate import approximator_arguments, build_scenario, build_uncertainty
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
@@ -151,12 +151,15 @@ class VehicleConfig:
 class UncertaintyConfig:
     """Relative ranges per parameter group, amplitudes of structured errors (see :class:`hsuav_torch.UncertaintySpec`
     and :data:`hsuav_torch.vehicle.uncertainty.STRUCTURED_ERRORS`), and explicit values for chosen environments
-    (``overrides: {"3": {"Cm_control": 0.1}}``)."""
+    (``overrides: {"3": {"Cm_control": 0.1}}``). ``_target_``: an uncertainty family of one's own, a subclass of
+    UncertaintySpec built with these keys and ``params`` (:func:`~hsuav_torch.experiment.instantiate.build_uncertainty`)."""
 
     ranges: dict[str, float] = field(default_factory=dict)
     distribution: str = "uniform"
     overrides: dict[str, dict[str, float]] = field(default_factory=dict)
     errors: dict[str, float] = field(default_factory=dict)
+    _target_: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -236,9 +239,7 @@ def _positive(key: str, v: Any) -> None:
 def uncertainty_spec(cfg: ExperimentConfig) -> UncertaintySpec:
     """The :class:`~hsuav_torch.UncertaintySpec` of ``cfg.uncertainty`` (ranges, distribution, overrides, structured
     errors); raises :class:`ConfigError` naming ``uncertainty.<key>`` for a bad one."""
-    u = cfg.uncertainty
-    return UncertaintySpec(dict(u.ranges), u.distribution, {int(k): dict(v) for k, v in u.overrides.items()},
-                           dict(u.errors))
+    return build_uncertainty(cfg.uncertainty)
 
 
 def validate(cfg: ExperimentConfig) -> None:

@@ -10,6 +10,10 @@ key of the loop that its signature names (following ``**kwargs`` to the base cla
 per-environment values as tensors [B]. The constructors validate their arguments; an error names the loop's key
 (``approximator.loop3.gamma_w``).
 
+``uncertainty._target_=my_module.MyFamily`` selects an uncertainty family of one's own, a subclass of
+:class:`~hsuav_torch.UncertaintySpec` whose ``draw_multipliers`` / ``draw_errors`` draw the vehicles
+(:func:`build_uncertainty`; ``examples/uncertainty/`` has one).
+
 ``scenario.name=paper`` selects a built-in scenario (:data:`hsuav_torch.sim.scenarios.SCENARIOS`);
 ``scenario._target_=my_module.my_scenario`` any callable that takes ``scenario.params`` as keywords and returns a
 :class:`~hsuav_torch.sim.scenarios.Scenario` (``examples/scenarios/`` has one; :func:`build_scenario`).
@@ -31,11 +35,13 @@ from ..approximators import APPROXIMATOR_PARAMETERS, Approximator, get_approxima
 from ..control.dsc import LOOP_OUTPUTS
 from ..errors import ConfigError, HsuavError
 from ..sim.scenarios import SCENARIOS, Scenario, get_scenario
+from ..vehicle.uncertainty import UncertaintySpec
 
 if TYPE_CHECKING:  # the schema imports this module (its validation builds no approximator, it checks their classes)
-    from .config import LoopApproximatorConfig, ScenarioConfig
+    from .config import LoopApproximatorConfig, ScenarioConfig, UncertaintyConfig
 
-__all__ = ["approximator_class", "approximator_arguments", "build_approximators", "build_scenario"]
+__all__ = ["approximator_class", "approximator_arguments", "build_approximators", "build_scenario",
+           "build_uncertainty"]
 
 # Keys of a loop's config that the controller reads, not the approximator.
 _CONTROLLER_KEYS = {"kind", "_target_", "inputs", "scales", "freeze_on_saturation", "adapt", "params"}
@@ -159,3 +165,37 @@ def build_scenario(cfg: ScenarioConfig) -> Scenario:
         raise ConfigError("scenario._target_", cfg._target_, f"a callable returning a hsuav_torch.sim.scenarios."
                           f"Scenario, not {type(scenario).__name__}")
     return scenario
+
+
+def build_uncertainty(cfg: UncertaintyConfig) -> UncertaintySpec:
+    """The uncertainty family of ``cfg`` (the config's ``uncertainty`` node): an :class:`UncertaintySpec` of its
+    ranges, distribution, overrides and structured errors, or, with ``_target_``, that subclass built by Hydra's
+    ``instantiate`` with those keys and ``params``. Errors name ``uncertainty.<key>`` (the spec's own checks),
+    ``uncertainty._target_`` (does not import, is no UncertaintySpec subclass) or ``uncertainty.params``."""
+    try:
+        overrides = {int(k): dict(v) for k, v in cfg.overrides.items()}
+    except ValueError:
+        raise ConfigError("uncertainty.overrides", dict(cfg.overrides), "environment indices as keys") from None
+    kw = {"ranges": dict(cfg.ranges), "distribution": cfg.distribution, "overrides": overrides,
+          "errors": dict(cfg.errors)}
+    if not cfg._target_:
+        if cfg.params:
+            raise ConfigError("uncertainty.params", dict(cfg.params), "empty without uncertainty._target_ (keywords "
+                              "of a family of one's own)")
+        return UncertaintySpec(**kw)
+    try:
+        cls = get_class(cfg._target_)
+    except Exception as err:
+        raise ConfigError("uncertainty._target_", cfg._target_, f"an importable class (module.Class on the Python "
+                          f"path): {str(err).splitlines()[0]}") from None
+    if not (isinstance(cls, type) and issubclass(cls, UncertaintySpec)):
+        raise ConfigError("uncertainty._target_", cfg._target_, "a subclass of hsuav_torch.UncertaintySpec")
+    try:
+        return instantiate({"_target_": cfg._target_, **kw, **cfg.params}, _convert_="all")
+    except InstantiationException as err:
+        cause = err.__cause__
+        if isinstance(cause, HsuavError):
+            raise cause from None
+        if isinstance(cause, TypeError):
+            raise ConfigError("uncertainty.params", dict(cfg.params), f"the keywords of {cfg._target_}: {cause}") from None
+        raise

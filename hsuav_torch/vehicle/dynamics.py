@@ -20,7 +20,8 @@ from .atmosphere import G0, atmosphere
 from .presets import PRESETS, VehicleParams, get_preset
 from .propulsion import thrust_coefficient
 from .state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, in_form_of, named, stacked
-from .uncertainty import UncertaintySpec, coefficient_errors, sample_errors, sample_multipliers
+from .uncertainty import (_POSITIVE, STRUCTURED_ERRORS, UNCERTAIN_NAMES, UncertaintySpec, coefficient_errors,
+                          sample_errors, sample_multipliers)
 
 __all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
 
@@ -64,6 +65,21 @@ def unmix_elevons(d_left: Tensor, d_right: Tensor) -> tuple[Tensor, Tensor]:
     """Symmetric and differential elevon (rad) from left and right ones: the inverse of :func:`mix_elevons`."""
     return 0.5 * (d_left + d_right), 0.5 * (d_left - d_right)
 
+
+
+def _check_draws(family: str, multipliers: dict[str, Tensor], errors: dict[str, Tensor], batch_size: int) -> None:
+    """The draws of an uncertainty family: a [B] tensor of finite values for every multiplier (> 0 where a zero is no
+    vehicle) and for each structured error it names; ConfigError naming ``uncertainty`` otherwise."""
+    if set(multipliers) != set(UNCERTAIN_NAMES) or not set(errors) <= set(STRUCTURED_ERRORS):
+        raise ConfigError("uncertainty", family, f"draws of every multiplier {list(UNCERTAIN_NAMES)} and of structured "
+                          f"errors among {list(STRUCTURED_ERRORS)}; got {sorted(multipliers)} and {sorted(errors)}")
+    for name, t in (*multipliers.items(), *errors.items()):
+        if not (isinstance(t, Tensor) and t.shape == (batch_size,) and bool(torch.isfinite(t).all())):
+            raise ConfigError("uncertainty", family, f"a finite tensor [{batch_size}] for {name}, got "
+                              f"{tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__}")
+    bad = [n for n in _POSITIVE if bool((multipliers[n] <= 0).any())]
+    if bad:
+        raise ConfigError("uncertainty", family, f"multipliers > 0 for {bad} (a zero or negative one is no vehicle)")
 
 class WingedCone:
     """NASA winged-cone hypersonic vehicle, 6-DOF, flat non-rotating Earth, batched.
@@ -154,9 +170,13 @@ class WingedCone:
             aero_corrections = AeroCorrections() if aero_corrections else AeroCorrections(False, False, False)
         self.aero_corrections, self.gravity = aero_corrections, float(gravity)
         self.device, self.dtype = _checks.device("device", device), _checks.float_dtype("dtype", dtype)
-        self.multipliers = sample_multipliers(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
-        # Structured errors (amplitudes [B] by name; empty without them: the plant then computes none).
-        self.errors = sample_errors(uncertainty, self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        # The multipliers and the structured errors' amplitudes [B] by name (no errors: the plant computes none), drawn
+        # by the spec's methods, which a family of one's own may override.
+        draw = (uncertainty.draw_multipliers, uncertainty.draw_errors) if uncertainty is not None else (
+            lambda *a: sample_multipliers(None, *a), lambda *a: sample_errors(None, *a))
+        self.multipliers = draw[0](self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        self.errors = draw[1](self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        _check_draws(type(uncertainty).__name__, self.multipliers, self.errors, self.batch_size)
         k, v = self.multipliers, self.vehicle
         self.mass = v.mass * k["mass"]
         self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]

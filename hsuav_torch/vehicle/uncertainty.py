@@ -51,7 +51,7 @@ ALIASES = {
     "moments": tuple(g for g in AERO_GROUPS if g[:2] in ("Cl", "Cm", "Cn")),
 }
 # A zero or negative multiplier of these is no vehicle (division by the mass or an inertia).
-_POSITIVE = ("mass", "ixx", "iyy", "izz")
+_POSITIVE = ("mass", "ixx", "iyy", "izz")  # multipliers that must stay > 0
 
 
 class StructuredError(NamedTuple):
@@ -172,6 +172,21 @@ class UncertaintySpec:
                 raise ConfigError(key, v, "an amplitude < 1" + (" / 3 with distribution 'normal' (draws are truncated "
                                   "at 3 sigma)" if self.distribution == "normal" else "") + ": a loss of 1 or more "
                                   "leaves no control power or reverses it")
+
+    def draw_multipliers(self, batch_size: int, seed: int | Sequence[int], device: torch.device | str | None = None,
+                         dtype: torch.dtype = torch.float64, env_ids: Sequence[int] | None = None
+                         ) -> dict[str, Tensor]:
+        """The multiplier [B] of every name of :data:`UNCERTAIN_NAMES` for each environment
+        (:func:`sample_multipliers` with this spec). An uncertainty family of one's own (a subclass, selected by
+        ``uncertainty._target_``) overrides it; its draws must stay a function of (seed, environment index) alone,
+        e.g. a transform of these."""
+        return sample_multipliers(self, batch_size, seed, device, dtype, env_ids)
+
+    def draw_errors(self, batch_size: int, seed: int | Sequence[int], device: torch.device | str | None = None,
+                    dtype: torch.dtype = torch.float64, env_ids: Sequence[int] | None = None) -> dict[str, Tensor]:
+        """The amplitude [B] of each structured error term (:func:`sample_errors` with this spec); overridable as
+        :meth:`draw_multipliers`."""
+        return sample_errors(self, batch_size, seed, device, dtype, env_ids)
 
     def expanded(self) -> dict[str, float]:
         """Relative range per name of :data:`UNCERTAIN_NAMES` (aliases resolved, explicit names win)."""
