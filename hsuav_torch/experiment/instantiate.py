@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import torch
 from hydra.errors import InstantiationException
-from hydra.utils import get_class, get_object, instantiate
+from hydra.utils import get_object, instantiate
 from torch import Tensor, nn
 
 from .._checks import describe
@@ -53,11 +53,7 @@ def approximator_class(cfg: LoopApproximatorConfig, key: str = "approximator.<lo
     Raises :class:`ConfigError` naming ``<key>._target_`` for a path that does not import or is no Approximator."""
     if not cfg._target_:
         return get_approximator(cfg.kind)
-    try:
-        cls = get_class(cfg._target_)
-    except Exception as err:  # Hydra's ImportError / ValueError say what is missing
-        raise ConfigError(f"{key}._target_", cfg._target_, f"an importable class (module.Class on the Python path): "
-                          f"{str(err).splitlines()[0]}") from None
+    cls = _imported(key, cfg._target_, "class (module.Class)")
     if not (isinstance(cls, type) and issubclass(cls, Approximator)):
         raise ConfigError(f"{key}._target_", cfg._target_, "a subclass of hsuav_torch.approximators.Approximator")
     return cls
@@ -146,21 +142,8 @@ def build_scenario(cfg: ScenarioConfig) -> Scenario:
     if cfg.name in SCENARIOS:
         raise ConfigError("scenario.name", cfg.name, f"a name of its own for scenario._target_={cfg._target_} (not a "
                           f"built-in's, {sorted(SCENARIOS)}), e.g. scenario.name=mine")
-    try:
-        get_object(cfg._target_)
-    except Exception as err:  # Hydra's ImportError / ValueError say what is missing
-        raise ConfigError("scenario._target_", cfg._target_, f"an importable callable (module.function on the Python "
-                          f"path): {str(err).splitlines()[0]}") from None
-    try:
-        scenario = instantiate({"_target_": cfg._target_, **cfg.params}, _convert_="all")
-    except InstantiationException as err:
-        cause = err.__cause__
-        if isinstance(cause, HsuavError):
-            raise cause from None
-        if isinstance(cause, TypeError):  # a keyword the callable does not take, or one it needs
-            raise ConfigError("scenario.params", dict(cfg.params), f"the keywords of {cfg._target_}: {cause}") from None
-        raise ConfigError("scenario._target_", cfg._target_, f"a callable that builds the scenario: it raised "
-                          f"{type(cause).__name__}: {cause}") from None
+    _imported("scenario", cfg._target_, "callable (module.function)")
+    scenario = _called("scenario", cfg._target_, {}, dict(cfg.params))
     if not isinstance(scenario, Scenario):
         raise ConfigError("scenario._target_", cfg._target_, f"a callable returning a hsuav_torch.sim.scenarios."
                           f"Scenario, not {type(scenario).__name__}")
@@ -183,19 +166,33 @@ def build_uncertainty(cfg: UncertaintyConfig) -> UncertaintySpec:
             raise ConfigError("uncertainty.params", dict(cfg.params), "empty without uncertainty._target_ (keywords "
                               "of a family of one's own)")
         return UncertaintySpec(**kw)
-    try:
-        cls = get_class(cfg._target_)
-    except Exception as err:
-        raise ConfigError("uncertainty._target_", cfg._target_, f"an importable class (module.Class on the Python "
-                          f"path): {str(err).splitlines()[0]}") from None
+    cls = _imported("uncertainty", cfg._target_, "class (module.Class)")
     if not (isinstance(cls, type) and issubclass(cls, UncertaintySpec)):
         raise ConfigError("uncertainty._target_", cfg._target_, "a subclass of hsuav_torch.UncertaintySpec")
+    return _called("uncertainty", cfg._target_, kw, dict(cfg.params))
+
+
+def _imported(key: str, target: str, what: str) -> Any:
+    """The object at the dotted path ``target`` of ``<key>._target_``; ConfigError naming that key if it does not
+    import (Hydra's ImportError / ValueError say what is missing)."""
     try:
-        return instantiate({"_target_": cfg._target_, **kw, **cfg.params}, _convert_="all")
+        return get_object(target)
+    except Exception as err:
+        raise ConfigError(f"{key}._target_", target, f"an importable {what} on the Python path: "
+                          f"{str(err).splitlines()[0]}") from None
+
+
+def _called(key: str, target: str, given: dict[str, Any], params: dict[str, Any]) -> Any:
+    """``target`` instantiated by Hydra with the keywords ``given`` and ``params`` (``<key>.params``). A package error
+    it raises keeps its own key; a TypeError (a keyword it does not take, or one it needs) names ``<key>.params``;
+    anything else ``<key>._target_``."""
+    try:
+        return instantiate({"_target_": target, **given, **params}, _convert_="all")
     except InstantiationException as err:
         cause = err.__cause__
         if isinstance(cause, HsuavError):
             raise cause from None
         if isinstance(cause, TypeError):
-            raise ConfigError("uncertainty.params", dict(cfg.params), f"the keywords of {cfg._target_}: {cause}") from None
-        raise
+            raise ConfigError(f"{key}.params", params, f"the keywords of {target}: {cause}") from None
+        raise ConfigError(f"{key}._target_", target, f"a callable that builds it: it raised "
+                          f"{type(cause).__name__}: {cause}") from None
