@@ -66,7 +66,6 @@ def unmix_elevons(d_left: Tensor, d_right: Tensor) -> tuple[Tensor, Tensor]:
     return 0.5 * (d_left + d_right), 0.5 * (d_left - d_right)
 
 
-
 def _check_draws(family: str, multipliers: dict[str, Tensor], errors: dict[str, Tensor], batch_size: int) -> None:
     """The draws of an uncertainty family: a [B] tensor of finite values for every multiplier (> 0 where a zero is no
     vehicle) and for each structured error it names; ConfigError naming ``uncertainty`` otherwise."""
@@ -80,6 +79,7 @@ def _check_draws(family: str, multipliers: dict[str, Tensor], errors: dict[str, 
     bad = [n for n in _POSITIVE if bool((multipliers[n] <= 0).any())]
     if bad:
         raise ConfigError("uncertainty", family, f"multipliers > 0 for {bad} (a zero or negative one is no vehicle)")
+
 
 class WingedCone:
     """NASA winged-cone hypersonic vehicle, 6-DOF, flat non-rotating Earth, batched.
