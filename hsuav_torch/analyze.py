@@ -39,7 +39,7 @@ from .analysis.closed_loop_linear import (CHANNELS, adapted_approximators, linea
                                           loop_margins, margins_sweep, margins_sweep_table, margins_table, slow_modes,
                                           step_response_check)
 from .analysis.linearize import OUTPUTS
-from .analysis.trim_envelope import elevon_curve, trimmable_range
+from .analysis.trim_envelope import TRIM_GRID_STEP_DEG, elevon_curve, trimmable_range
 from .experiment.config import UncertaintyConfig, VehicleConfig
 from .experiment.instantiate import build_uncertainty
 from .errors import ConfigError, HsuavError
@@ -508,12 +508,15 @@ def trim_report(cfg: AnalyzeConfig, out_dir: Path | None = None) -> dict:
           "|---|" + "---|" * len(alphas),
           "| δe [deg] | " + " | ".join(f"{d:.2f}" for d in curve) + " |", "",
           f"## Presets: level trim and the α range the elevons trim (|δe| ≤ {limit:g}°, α within the fits' "
-          f"{_aero.ALPHA_RANGE_DEG[0]:g}…{_aero.ALPHA_RANGE_DEG[1]:g}°, grid 0.01°)", "",
+          f"{_aero.ALPHA_RANGE_DEG[0]:g}…{_aero.ALPHA_RANGE_DEG[1]:g}°, grid {TRIM_GRID_STEP_DEG:g}°)", "",
           "| preset | level trim α [deg] | level trim δe [deg] | trimmable α |", "|---|---|---|---|"]
     presets = {}
-    for name in PRESETS:
-        p = WingedCone(name, 1, aero_corrections=cfg.vehicle.aero_corrections, device=cfg.device)
-        t = trim(p, mach, alt, check_validity=False, check_convergence=False)
+    for name in PRESETS:  # the report's own preset: its checked trim above; the others reported as they come out
+        if name == cfg.vehicle.preset:
+            p, t = nominal, level
+        else:
+            p = WingedCone(name, 1, aero_corrections=cfg.vehicle.aero_corrections, device=cfg.device)
+            t = trim(p, mach, alt, check_validity=False, check_convergence=False)
         r = trimmable_range(p, limit, mach, alt)
         a, d = math.degrees(float(t.alpha[0])), math.degrees(float(t.delta_e[0]))
         presets[name] = {"level_alpha_deg": a, "level_delta_e_deg": d, "alpha_low_deg": float(r["low"][0]),

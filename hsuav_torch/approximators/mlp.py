@@ -109,13 +109,11 @@ class MLP(Approximator):
         if not _checks.is_real(init_scale, lambda g: g >= 0):
             raise ConfigError("approximator.init_scale", init_scale, "a finite number >= 0")
         if init not in INITS:
-            raise ConfigError("approximator.init", init, f"one of {list(INITS)} (approximator.<loop>.params.init)")
+            raise ConfigError("approximator.init", init, f"one of {list(INITS)}")
         if not _checks.is_real(init_gain, lambda g: g > 0):
-            raise ConfigError("approximator.init_gain", init_gain, "a finite number > 0 (1/unit of X; "
-                              "approximator.<loop>.params.init_gain)")
+            raise ConfigError("approximator.init_gain", init_gain, "a finite number > 0 (1/unit of X)")
         if not _checks.is_real(init_bias, lambda g: g >= 0):
-            raise ConfigError("approximator.init_bias", init_bias, "a finite number >= 0 (pre-activation; "
-                              "approximator.<loop>.params.init_bias)")
+            raise ConfigError("approximator.init_bias", init_bias, "a finite number >= 0 (pre-activation)")
         seed = _checks.seeds("approximator.seed", seed, batch_size, 2**64)
         self.activation, self.init = activation, init
         self._parameters_as_buffers(gamma_v=gamma_v, sigma_v=sigma_v)

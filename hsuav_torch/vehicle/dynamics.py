@@ -20,8 +20,7 @@ from .atmosphere import G0, atmosphere
 from .presets import PRESETS, VehicleParams, get_preset
 from .propulsion import thrust_coefficient
 from .state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, in_form_of, named, stacked
-from .uncertainty import (_POSITIVE, STRUCTURED_ERRORS, UNCERTAIN_NAMES, UncertaintySpec, coefficient_errors,
-                          sample_errors, sample_multipliers)
+from .uncertainty import _POSITIVE, STRUCTURED_ERRORS, UNCERTAIN_NAMES, UncertaintySpec, coefficient_errors
 
 __all__ = ["WingedCone", "AeroCorrections", "STATE_NAMES", "INPUT_NAMES", "mix_elevons", "unmix_elevons"]
 
@@ -172,11 +171,11 @@ class WingedCone:
         self.device, self.dtype = _checks.device("device", device), _checks.float_dtype("dtype", dtype)
         # The multipliers and the structured errors' amplitudes [B] by name (no errors: the plant computes none), drawn
         # by the spec's methods, which a family of one's own may override.
-        draw = (uncertainty.draw_multipliers, uncertainty.draw_errors) if uncertainty is not None else (
-            lambda *a: sample_multipliers(None, *a), lambda *a: sample_errors(None, *a))
-        self.multipliers = draw[0](self.batch_size, self.seed, self.device, self.dtype, env_ids)
-        self.errors = draw[1](self.batch_size, self.seed, self.device, self.dtype, env_ids)
-        _check_draws(type(uncertainty).__name__, self.multipliers, self.errors, self.batch_size)
+        # (no uncertainty: an empty spec, every multiplier exactly 1 and no error term).
+        spec = uncertainty if uncertainty is not None else UncertaintySpec()
+        self.multipliers = spec.draw_multipliers(self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        self.errors = spec.draw_errors(self.batch_size, self.seed, self.device, self.dtype, env_ids)
+        _check_draws(type(spec).__name__, self.multipliers, self.errors, self.batch_size)
         k, v = self.multipliers, self.vehicle
         self.mass = v.mass * k["mass"]
         self.ixx, self.iyy, self.izz = v.ixx * k["ixx"], v.iyy * k["iyy"], v.izz * k["izz"]

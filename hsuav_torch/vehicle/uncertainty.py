@@ -51,7 +51,7 @@ ALIASES = {
     "moments": tuple(g for g in AERO_GROUPS if g[:2] in ("Cl", "Cm", "Cn")),
 }
 # A zero or negative multiplier of these is no vehicle (division by the mass or an inertia).
-_POSITIVE = ("mass", "ixx", "iyy", "izz")  # multipliers that must stay > 0
+_POSITIVE = ("mass", "ixx", "iyy", "izz")
 
 
 class StructuredError(NamedTuple):
