@@ -58,7 +58,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     The rate is the mean over at least ``steps`` periods and at least ``min_time`` seconds (s).
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
-    from hsuav_torch._lowering import compile_step, steady_loop
+    from hsuav_torch._lowering import PrecompiledStep
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
     from hsuav_torch.sim.result import SignalRecorder
     from hsuav_torch.vehicle.state import INPUT_NAMES, STATE_NAMES, stacked
@@ -69,7 +69,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
     period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, telemetry=False)  # no logging
-    run = compile_step(period, batch) if compiled else period
+    run = PrecompiledStep(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
         out = period(s, period.u_trim, row)  # the first period runs eagerly (it starts the filters), as in simulate
@@ -84,16 +84,14 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
         loop(3)  # warm-up (and compilation)
         _sync(device)
         warm = time.perf_counter() - t0
-        with steady_loop(compiled):
-            t0 = time.perf_counter()
-            loop(3)
-            _sync(device)
-            steps = max(steps, math.ceil(min_time / max((time.perf_counter() - t0) / 3, 1e-9)))
-        with steady_loop(compiled):  # as simulate does after its first compiled period
-            t0 = time.perf_counter()
-            loop(steps)
-            _sync(device)
-            total = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        loop(3)
+        _sync(device)
+        steps = max(steps, math.ceil(min_time / max((time.perf_counter() - t0) / 3, 1e-9)))
+        t0 = time.perf_counter()
+        loop(steps)
+        _sync(device)
+        total = time.perf_counter() - t0
 
         def timed(fn, n=max(3, steps // 2)):
             fn()
@@ -121,7 +119,8 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     per_step = total / steps
     return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
             "steps": steps, "env_steps_per_s": batch / per_step, "step_ms": per_step * 1e3,
-            "warmup_s": warm, "split_ms": {k: v * 1e3 for k, v in split.items()}}
+            "warmup_s": warm, "compile": dict(run.info) if compiled else None,
+            "split_ms": {k: v * 1e3 for k, v in split.items()}}
 
 
 def measure_numpy(steps: int) -> dict:

@@ -13,24 +13,34 @@ inductor fuses into the period's loops over the batch:
 * :func:`small_sum`: sums over a few entries as additions (as reductions inductor parallelised the MLP's 8 hidden
   units with an OpenMP barrier per environment: 15 ms of a 17 ms controller step at B = 4096);
 * :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory);
-* :func:`compile_step` and :func:`steady_loop`: inductor's options per batch size, and the stance of a run's time
-  loop. Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
+* :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
+  kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing).
+  Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import importlib.util
+import logging
 import operator
-from typing import Callable, Iterable, Protocol, TypeVar
+import os
+import platform
+import time
+import types
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence
 
 import torch
 from torch import Tensor
+from torch.utils._filelock import FileLock
 
-__all__ = ["compiled", "compile_step", "steady_loop", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS",
+__all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS",
            "small_sum", "add_all", "batch_last", "segment_lookup", "polynomial_columns",
            "register_polynomials"]
 
-F = TypeVar("F", bound=Callable)
+log = logging.getLogger(__name__)
 
 
 def compiled() -> bool:
@@ -53,21 +63,203 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp_wrapper": True, "memory_planning":
 SMALL_BATCH = 256
 
 
-def compile_step(fn: F, batch_size: int) -> F:
-    """``fn`` compiled for the fast path (compiled on its first call; one graph per batch size and dtype)."""
-    options = SMALL_BATCH_OPTIONS if batch_size < SMALL_BATCH else INDUCTOR_OPTIONS
-    return torch.compile(fn, dynamic=False, options=options)
+def _options(batch_size: int) -> dict:
+    """Inductor's options for a step over ``batch_size`` environments."""
+    return dict(SMALL_BATCH_OPTIONS if batch_size < SMALL_BATCH else INDUCTOR_OPTIONS)
 
 
-def steady_loop(enabled: bool = True):
-    """Context for the time loop of one run of a compiled step, entered after its first (compiling) call: dynamo
-    then skips its guard checks (``skip_guard_eval_unsafe``; ~0.06 ms of the ~0.35 ms step at B = 1). Only the
-    tensor-match guards (shape, strides, dtype and device of each tensor the graph reads) still run, so a change of
-    any other value the guards would have caught goes unnoticed: anything the step reads that may change during a
-    run must be a tensor argument or attribute (the parameters are: :func:`hsuav_torch._checks.batch_parameter`).
-    A guard that would fail raises (dynamo refuses to recompile in this stance) instead of running a stale graph.
+class PrecompiledStep:
+    """``step`` (a callable object whose state is its attributes: a controller period) compiled ahead of time on its
+    first call, kept on disk and reused by every later run of the same structure, in this process and in others.
+
+    The whole step is traced once into one graph (``torch.compile(fullgraph=True).aot_compile``) and saved with
+    its guards in ``<cache>/<key>.pt2``. The key digests what decides the graph: the step's structure (every
+    attribute reached from it and from the call's arguments, with the layout of each tensor but not its values, and
+    every Python number and string by value), the source of the package and of every other module that defines a
+    class or function found there (a user's approximator), the batch size, inductor's options, torch's version, the
+    number of threads and the machine's vector instruction set. Values held in tensors (parameters, uncertainty draws, weights, states)
+    are not part of it: another seed, gain or parameter grid loads the same file, in ~3 s instead of the ~1-2 min of
+    a compile, and starts simulating without tracing anything. A loaded step is used only if its guards (the layout
+    of every tensor it reads, the Python values it was traced with) hold for the run; else it is compiled again.
+    Every call checks the guards and raises rather than run a stale graph. Concurrent sweep jobs that need the same
+    file compile it once (a file lock); the others wait and load it.
+
+    ``info`` says what the first call did: ``how`` (``"compiled"``, ``"loaded"``, ``"reused"`` within the process),
+    ``seconds`` and ``path``.
     """
-    return torch.compiler.set_stance("default", skip_guard_eval_unsafe=enabled)
+
+    _IN_PROCESS: dict[str, Any] = {}
+
+    def __init__(self, step: Callable, batch_size: int, cache_dir: str | os.PathLike | None = None) -> None:
+        self.step, self.options = step, _options(batch_size)
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self.info: dict[str, Any] = {}
+        self._fn: Any = None
+        self._key: str | None = None
+
+    def key(self, args: tuple) -> str:
+        """The digest that names this step's file, for a call with ``args`` (computed once)."""
+        if self._key is None:
+            self._key = structure_key(self.step, args, self.options)
+        return self._key
+
+    def on_disk(self, args: tuple) -> bool:
+        """Whether a compiled step of this structure exists (in this process or on disk) for a call with ``args``."""
+        key = self.key(args)
+        return key in self._IN_PROCESS or (self.cache_dir / f"{key}.pt2").exists()
+
+    def __call__(self, *args: Any) -> Any:
+        if self._fn is None:
+            start = time.perf_counter()
+            self._fn, how, path = self._prepare(args)
+            self.info = {"how": how, "seconds": time.perf_counter() - start, "path": str(path)}
+        return self._fn(self.step, *args)
+
+    def _prepare(self, args: tuple) -> tuple[Any, str, Path]:
+        key = self.key(args)
+        path = self.cache_dir / f"{key}.pt2"
+        fn = self._IN_PROCESS.get(key)
+        if fn is not None and fn.guard_check(self.step, *args):
+            return fn, "reused", path
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        with FileLock(str(path) + ".lock"):
+            fn = _load(path)
+            if fn is not None and fn.guard_check(self.step, *args):
+                how = "loaded"
+            else:
+                if fn is not None:
+                    log.warning("%s does not fit this run (%s): compiling it again", path,
+                                fn._artifacts.guard_manager.check_verbose(fn.prepare_f_locals(self.step, *args)))
+                compiling = torch.compile(_call_step, fullgraph=True, dynamic=False,
+                                          options={**self.options, "guard_filter_fn": _serialisable_guards})
+                fn = compiling.aot_compile(((self.step, *args), {}))
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                fn.save_compiled_function(str(tmp))
+                os.replace(tmp, path)
+                how = "compiled"
+        self._IN_PROCESS[key] = fn
+        return fn, how, path
+
+
+def _call_step(step: Callable, *args: Any) -> Any:
+    """What is compiled: one call of the step (the step an argument, so that its state reaches the graph as inputs
+    read from the object passed at every call, not as constants of a closure)."""
+    return step(*args)
+
+
+def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:
+    """The guards a saved step keeps: all but those on globals (the module sources in the key cover them) and those
+    torch cannot save (identities of objects, which differ in every process)."""
+    from torch._dynamo.guards import CheckFunctionManager
+
+    unsaved = set(CheckFunctionManager.UNSUPPORTED_SERIALIZATION_GUARD_TYPES)
+    return [not (e.is_global or e.guard_type in unsaved or unsaved.intersection(e.derived_guard_types))
+            for e in entries]
+
+
+def _load(path: Path) -> Any:
+    """The step saved in ``path``, or None if there is none or it cannot be read (then it is compiled again)."""
+    if not path.exists():
+        return None
+    try:
+        # torch 2.13 re-installs a guard while unpickling an import's source, which needs a tracing context.
+        with open(path, "rb") as f, torch._guards.tracing(torch._guards.TracingContext(None)):
+            return torch.compiler.load_compiled_function(f, f_globals=_call_step.__globals__)
+    except Exception as err:  # a file from another torch, or cut short: compile anew
+        log.warning("cannot load the compiled step %s (%s: %s): compiling it again", path, type(err).__name__, err)
+        return None
+
+
+def default_cache_dir() -> Path:
+    """Where compiled steps are kept: ``$HSUAV_COMPILE_CACHE``, else ``hsuav_torch`` in inductor's cache directory
+    (``$TORCHINDUCTOR_CACHE_DIR``; by default in the system's temporary directory)."""
+    env = os.environ.get("HSUAV_COMPILE_CACHE")
+    if env:
+        return Path(env)
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    return Path(cache_dir()) / "hsuav_torch"
+
+
+def structure_key(step: Any, args: tuple, options: Mapping[str, Any]) -> str:
+    """The digest that names a compiled step: see :class:`PrecompiledStep`."""
+    parts: list[str] = []
+    modules: set[str] = set()
+    _describe((step, args), parts, {}, modules)
+    h = hashlib.sha256()
+    for text in (torch.__version__, platform.machine(), torch.backends.cpu.get_cpu_capability(),
+                 str(torch.get_num_threads()), repr(sorted(options.items())), *parts):
+        h.update(text.encode())
+        h.update(b"\0")
+    for name in sorted(modules | {__name__.rpartition(".")[0]}):
+        h.update(_source_digest(name).encode())
+    return h.hexdigest()[:32]
+
+
+def _describe(obj: Any, out: list[str], seen: dict[int, tuple[int, Any]], modules: set[str]) -> None:
+    """Append to ``out`` what of ``obj`` decides a traced graph: tensors by layout (and which share storage), Python
+    scalars and strings by value, containers and objects by type and contents (but for the attributes a class names
+    in ``_untraced``: values the traced step never reads), an object met again by its first index; collect in
+    ``modules`` the modules that define the types and functions met. ``seen`` maps the ids of the objects met (and
+    of the storages, as ``-data_ptr - 1``) to their index, and keeps the objects alive, so that no id is reused."""
+    if isinstance(obj, Tensor):
+        storage = -obj.untyped_storage().data_ptr() - 1
+        index = seen.setdefault(storage, (len(seen), obj))[0]
+        out.append(f"T{tuple(obj.shape)}{obj.stride()}{obj.storage_offset()}{obj.dtype}{obj.device}"
+                   f"{obj.requires_grad}s{index}")
+        return
+    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes, torch.dtype, torch.device)):
+        out.append(f"{type(obj).__name__}:{obj!r}")
+        return
+    if id(obj) in seen:
+        out.append(f"@{seen[id(obj)][0]}")
+        return
+    seen[id(obj)] = (len(seen), obj)
+    kind = type(obj)
+    modules.add(kind.__module__)
+    out.append(f"{kind.__module__}.{kind.__qualname__}")
+    if isinstance(obj, (types.FunctionType, types.MethodType, types.BuiltinFunctionType, type)):
+        out.append(f"{getattr(obj, '__module__', '')}.{getattr(obj, '__qualname__', repr(obj))}")
+        modules.add(getattr(obj, "__module__", None) or "builtins")
+        if isinstance(obj, types.MethodType):
+            _describe(obj.__self__, out, seen, modules)
+        elif isinstance(obj, types.FunctionType):
+            for cell in obj.__closure__ or ():
+                _describe(cell.cell_contents, out, seen, modules)
+        return
+    if isinstance(obj, functools.partial):
+        items: Iterable = enumerate((obj.func, obj.args, obj.keywords))
+    elif isinstance(obj, Mapping):
+        items = obj.items()
+    elif isinstance(obj, (list, tuple)):
+        items = enumerate(obj)
+    elif isinstance(obj, (set, frozenset)):
+        items = enumerate(sorted(obj, key=repr))
+    elif hasattr(obj, "__dict__"):
+        untraced = getattr(kind, "_untraced", ())
+        items = ((k, v) for k, v in vars(obj).items() if k not in untraced)
+    else:
+        out.append(repr(obj))
+        return
+    for k, v in items:
+        _describe(k, out, seen, modules)
+        _describe(v, out, seen, modules)
+    out.append("]")
+
+
+@functools.lru_cache(maxsize=None)
+def _source_digest(module: str) -> str:
+    """A digest of the source of ``module``'s package (every ``.py`` file of the package, or the module's file),
+    empty for built-in and C modules."""
+    spec = importlib.util.find_spec(module.partition(".")[0]) if module else None
+    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+        return ""
+    origin = Path(spec.origin)
+    files = sorted(origin.parent.rglob("*.py")) if origin.name == "__init__.py" else [origin]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 # --- storage layout ----------------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ def _cfg(kind: str, scenario: str = "manoeuvre", duration: float = 20.0, batch: 
     cfg = ExperimentConfig()
     cfg.scenario.name = scenario
     cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = duration, batch, log_dt
+    cfg.sim.compile = "false"  # the eager reference path (the fast path equals it: test_fast_path), no compile in CI
     cfg.uncertainty.ranges = dict(MODERATE if uncertainty is None else uncertainty)
     gains = {"rbf": (1.0, 4.0, 10.0), "rbf_full": (1.0, 4.0, 10.0), "mlp": (1.0, 10.0, 10.0), "bias": (1.0, 4.0, 10.0),
              "none": (1.0, 1.0, 1.0)}

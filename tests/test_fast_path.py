@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+import json
+import os
+import subprocess
+import sys
+
 import pytest
 import torch
 
@@ -17,32 +23,96 @@ def _cfg(compile_: bool, duration: float = 0.2, log_dt: float = 0.01) -> Experim
 
 
 @pytest.mark.slow
-def test_compiled_path_equals_eager_path() -> None:
-    """Both compiled periods (with the telemetry a logged run needs, and without) against the eager loop."""
+def test_compiled_path_equals_eager_path(tmp_path, monkeypatch) -> None:
+    """Both compiled periods (with the telemetry a logged run needs, and without) against the eager loop; other
+    seeds and parameter values reuse the compiled period, and another process loads it from disk."""
+    monkeypatch.setenv("HSUAV_COMPILE_CACHE", str(tmp_path))
     eager, fast = H.simulate(_cfg(False)), H.simulate(_cfg(True))
+    assert eager.info["compile"] == {"how": "eager"} and fast.info["compile"]["how"] == "compiled"
     torch.testing.assert_close(fast.signal("x"), eager.signal("x"), rtol=1e-10, atol=1e-12)
     fast_unlogged = H.simulate(_cfg(True, log_dt=0.0))
+    assert fast_unlogged.info["compile"]["how"] == "compiled"  # fewer outputs: another structure
     for r in (fast, fast_unlogged):
         for name in ("alpha_rms_deg", "mu_rms_deg", "effort_rms_deg", "rate_rms_deg_s"):
             torch.testing.assert_close(r.metrics[name], eager.metrics[name], rtol=1e-8, atol=1e-14)
-    # Another seed in the same process reuses the compiled graph, with its own vehicles and weights.
+    # Another seed in the same process reuses the compiled period, with its own vehicles and weights.
     other = [_cfg(c, log_dt=0.0) for c in (False, True)]
     for cfg in other:
         cfg.seed = 1
     other_eager, other_fast = (H.simulate(cfg) for cfg in other)
+    assert other_fast.info["compile"]["how"] == "reused"
     assert not torch.equal(other_eager.metrics["alpha_rms_deg"], eager.metrics["alpha_rms_deg"])
     torch.testing.assert_close(other_fast.metrics["alpha_rms_deg"], other_eager.metrics["alpha_rms_deg"],
                                rtol=1e-8, atol=1e-14)
     # Gains and adaptation gains are tensors the graph reads: other values fly with the same graph, no recompile.
-    graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
     tuned = [_cfg(c, log_dt=0.0) for c in (False, True)]
     for cfg in tuned:
         cfg.controller.k2, cfg.controller.tau3, cfg.approximator.loop3.gamma_w = 12.0, 0.03, 3.0
     tuned_eager, tuned_fast = (H.simulate(cfg) for cfg in tuned)
-    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == graphs
+    assert tuned_fast.info["compile"]["how"] == "reused"
     assert not torch.equal(tuned_eager.metrics["alpha_rms_deg"], eager.metrics["alpha_rms_deg"])
     torch.testing.assert_close(tuned_fast.metrics["alpha_rms_deg"], tuned_eager.metrics["alpha_rms_deg"],
                                rtol=1e-8, atol=1e-14)
+    # A later process (a sweep's next job) loads the compiled period from disk instead of tracing it again.
+    script = (
+        "import json, torch, hsuav_torch as H\n"
+        f"torch.set_num_threads({torch.get_num_threads()})\n"
+        "from hsuav_torch.experiment.config import ExperimentConfig\n"
+        "cfg = ExperimentConfig(); cfg.seed = 1\n"
+        "cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt, cfg.sim.compile = 0.2, 4, 0.0, True\n"
+        "cfg.uncertainty.ranges = {'aero': 0.2, 'mass': 0.1, 'inertia': 0.1}\n"
+        "r = H.simulate(cfg)\n"
+        "print(json.dumps({'how': r.info['compile']['how'], 'alpha': r.metrics['alpha_rms_deg'].tolist()}))\n")
+    env = {**os.environ, "HSUAV_COMPILE_CACHE": str(tmp_path)}
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    loaded = json.loads(done.stdout.strip().splitlines()[-1])
+    assert loaded["how"] == "loaded"
+    torch.testing.assert_close(torch.tensor(loaded["alpha"], dtype=torch.float64), other_eager.metrics["alpha_rms_deg"],
+                               rtol=1e-8, atol=1e-14)
+
+
+def test_structure_key_ignores_values_and_follows_structure() -> None:
+    """The name of a compiled period's file: the same for other seeds, gains, uncertainty ranges and grid points
+    (values the graph reads from tensors), another for another approximator, batch size or controller limit."""
+    from hsuav_torch import _lowering
+    from hsuav_torch.experiment import simulation
+
+    keys = {}
+
+    class Probe(_lowering.PrecompiledStep):
+        def __call__(self, *args):
+            raise _Key(self.key(args))
+
+    def key(**over) -> str:
+        cfg = _cfg(True, 0.01, 0.0)
+        for dotted, value in over.items():
+            *path, leaf = dotted.split("__")
+            node = cfg
+            for p in path:
+                node = getattr(node, p)
+            setattr(node, leaf, value)
+        try:
+            H.simulate(cfg)
+        except _Key as k:
+            return k.args[0]
+        raise AssertionError("the period was not compiled")
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(simulation, "PrecompiledStep", Probe)
+        base = key()
+        for name, over in {"seed": {"seed": 3}, "gain": {"controller__k2": 12.0},
+                           "range": {"uncertainty__ranges": {"aero": 0.1}},
+                           "sensor seed": {"faults__sensor_noise": {"alpha": 0.01}, "seed": 5}}.items():
+            keys[name] = key(**over)
+        assert keys["seed"] == keys["gain"] == keys["range"] == base
+        assert keys["sensor seed"] == key(faults__sensor_noise={"alpha": 0.01})
+        for over in ({"approximator__loop3__kind": "rbf"}, {"sim__batch_size": 2}, {"controller__mu_max_deg": 20.0},
+                     {"sim__approximation_metrics": False}):
+            assert key(**over) != base, over
+
+
+class _Key(Exception):
+    """Raised with a compiled period's key in place of compiling it."""
 
 
 def test_logging_does_not_change_the_run() -> None:
@@ -140,11 +210,11 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
     assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
 
 
-def test_compiled_mlp_laws_update_the_batch_last_weights() -> None:
+def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path) -> None:
     """Compiled at SMALL_BATCH environments (batch-last weights), N + robust term and the laws leave the same
     weights as the eager laws, period after period, updated in place in their batch-last storage (float64)."""
     from hsuav_torch.approximators import MLP
-    from hsuav_torch._lowering import SMALL_BATCH, compile_step
+    from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
 
     B, g = SMALL_BATCH, torch.Generator().manual_seed(6)
     eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
@@ -155,7 +225,7 @@ def test_compiled_mlp_laws_update_the_batch_last_weights() -> None:
         net.adapt(X, z, 0.002, active)
         return out
 
-    compiled = compile_step(lambda X, z: period(fast, X, z), B)
+    compiled = PrecompiledStep(functools.partial(period, fast), B, cache_dir=tmp_path)
     storage = fast.W.untyped_storage().data_ptr(), fast.V.untyped_storage().data_ptr()
     with torch.no_grad():
         for _ in range(3):
@@ -319,3 +389,41 @@ def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) 
     torch.testing.assert_close(written, eager, rtol=1e-10, atol=1e-12)  # sums in another order: 1e-11 relative
     plain = H.stacked(H.WingedCone("takeoff", B, H.UncertaintySpec({"x_cg": 0.1}), seed=3).derivatives(x, u))
     assert (written - plain)[:, 9:].abs().amax(0).min() > 0  # p, q, r rates: every environment's errors act
+
+
+def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> None:
+    """sim.compile=auto: compiled from period 1 when a compiled period of the structure exists; else eager until
+    AUTO_DECIDE_AT, then compiled only if the rest of the run would take longer eagerly than a compile."""
+    from hsuav_torch.experiment.simulation import AUTO_DECIDE_AT, COMPILE_COST_S, _fast_path_pays
+
+    class Fast:
+        def __init__(self, on_disk: bool) -> None:
+            self.stored = on_disk
+
+        def on_disk(self, args) -> bool:
+            return self.stored
+
+    n = 100_000
+    slow = 2 * COMPILE_COST_S / n  # s per eager period: the run would take twice a compile
+    assert _fast_path_pays("auto", Fast(True), (), 1, n, 0.0)
+    assert not _fast_path_pays("auto", Fast(False), (), 1, n, slow)
+    assert _fast_path_pays("auto", Fast(False), (), AUTO_DECIDE_AT, n, slow)
+    assert not _fast_path_pays("auto", Fast(False), (), AUTO_DECIDE_AT, n, slow / 4)
+    assert _fast_path_pays("always", Fast(False), (), 1, n, 0.0)
+
+
+@pytest.mark.parametrize("value, mode", [("auto", "auto"), (True, "always"), ("True", "always"), ("false", "never"),
+                                         (False, "never"), ("never", "never")])
+def test_compile_mode_reads_bools_and_names(value, mode) -> None:
+    from hsuav_torch.experiment.config import compile_mode
+
+    assert compile_mode(value) == mode
+
+
+def test_a_bad_compile_mode_names_the_key() -> None:
+    from hsuav_torch.errors import ConfigError
+
+    cfg = _cfg(False)
+    cfg.sim.compile = "sometimes"
+    with pytest.raises(ConfigError, match="sim.compile"):
+        H.simulate(cfg)

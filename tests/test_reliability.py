@@ -72,8 +72,10 @@ def _seeded(seed: int) -> ExperimentConfig:
 
 def _start_long_run(out: Path, settle: float) -> subprocess.Popen:
     """A 600 s run of the app writing to ``out``, ``settle`` s (wall) after it started simulating."""
+    # Eager: with sim.compile=auto a 600 s run compiles its period first, and a first signal then waits for the compile
+    # to end (a second interrupts at once); this tests the interrupted simulation.
     proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
-                             f"hydra.run.dir={out}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "sim.compile=false", f"hydra.run.dir={out}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.time() + 120
     while not (out / "config_resolved.json").exists() and time.time() < deadline:

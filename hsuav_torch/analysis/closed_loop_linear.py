@@ -92,16 +92,6 @@ EQUILIBRIUM_TOL = 1e-9
 NEUTRAL_TOL = 2e-7
 
 
-@dataclass
-class _LoopSettings:
-    """A loop's approximator settings with adaptation off (the controller reads these fields)."""
-
-    inputs: Sequence[str]
-    scales: Sequence[float]
-    adapt: bool = False
-    freeze_on_saturation: bool = False
-
-
 def _controller_parts(ctrl: DynamicSurfaceController) -> list[tuple[str, tuple[str, ...]]]:
     """(attribute path, component names) of every controller state, in the order of the state vector."""
     ch = ("gamma", "chi") if ctrl.flight_path else ("alpha", "beta", "mu")
@@ -391,7 +381,8 @@ def linearize_closed_loop(cfg: ExperimentConfig | Any = None, *, weights: str | 
     approx, word = _approximators(ctrl, weights)
     work = copy.deepcopy(ctrl)  # the running controller is never touched
     work.approx = approx
-    work.loop_cfg = {k: _LoopSettings(list(v.inputs), list(v.scales)) for k, v in ctrl.loop_cfg.items()}
+    work.loop_cfg = {k: dataclasses.replace(v, adapt=False, freeze_on_saturation=False)
+                     for k, v in ctrl.loop_cfg.items()}
     names = tuple(scenario.commands(0.0, tr))
     row0 = torch.tensor(_trim_row(names, tr), dtype=torch.float64)
     x0 = tr.x.double().expand(B, 12).clone()

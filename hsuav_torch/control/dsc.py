@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Mapping, Protocol, Sequence
+from typing import Callable, ClassVar, Mapping, Protocol, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -34,7 +34,7 @@ from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "ControllerParams", "LoopSettings", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows",
+__all__ = ["DynamicSurfaceController", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows",
            "b1_inverse_rows", "matvec", "transpose", "solve3", "throttle_for_thrust_coefficient"]
 
 Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
@@ -111,12 +111,22 @@ FEATURES: dict[str, Callable[[dict], Tensor]] = {
 }
 
 
+# The numbers of the controller that a run may vary per environment (tensors [B]: one compiled graph serves every
+# value; a parameter grid sets them): name -> whether 0 is allowed (else > 0).
+CONTROLLER_PARAMETERS = {"k1": False, "k2": False, "k3": False, "tau2": False, "tau3": False, "tau_delta": False,
+                         "k_v": False, "k_vi": True, "prefilter_omega": False, "prefilter_zeta": False}
+
+
 @dataclass
 class ControllerParams:
     """Dynamic surface backstepping controller (DESIGN.md s. 3).
 
     Gains in 1/s; time constants in s. The paper's l1 = 11, l2 = 13 are read as k2, k3.
     """
+
+    # The controller reads these from its tensors [B], never from here while it steps (a compiled period's
+    # structure does not depend on them: :class:`hsuav_torch._lowering.PrecompiledStep`).
+    _untraced: ClassVar[frozenset[str]] = frozenset(CONTROLLER_PARAMETERS)
 
     dt: float = 0.002  # controller period (s), a multiple of sim.dt
     k1: float = 0.5
@@ -145,10 +155,21 @@ class LoopSettings(Protocol):
     freeze_on_saturation: bool  # True: no adaptation in an environment while a surface command saturates
 
 
-# The numbers of the controller that a run may vary per environment (tensors [B]: one compiled graph serves every
-# value; a parameter grid sets them): name -> whether 0 is allowed (else > 0).
-CONTROLLER_PARAMETERS = {"k1": False, "k2": False, "k3": False, "tau2": False, "tau3": False, "tau_delta": False,
-                         "k_v": False, "k_vi": True, "prefilter_omega": False, "prefilter_zeta": False}
+@dataclass(frozen=True)
+class LoopOptions:
+    """What the controller keeps of a loop's :class:`LoopSettings`: the fields it reads while it steps."""
+
+    inputs: tuple[str, ...]
+    scales: tuple[float, ...]
+    adapt: bool
+    freeze_on_saturation: bool
+
+    @classmethod
+    def of(cls, settings: LoopSettings) -> "LoopOptions":
+        return cls(tuple(settings.inputs), tuple(float(v) for v in settings.scales), bool(settings.adapt),
+                   bool(settings.freeze_on_saturation))
+
+
 # Outputs of each backstepping step's approximator: loop1 -> (alpha_d, mu_d), loop2 -> x2, loop3 -> x3.
 LOOP_OUTPUTS = {"loop1": 2, "loop2": 3, "loop3": 3}
 
@@ -189,7 +210,7 @@ class DynamicSurfaceController(nn.Module):
         for name, zero_ok in CONTROLLER_PARAMETERS.items():
             value = parameters.get(name, getattr(cfg, name))
             self.register_buffer(name, _checks.batch_parameter(f"controller.{name}", value, B, dt, dev, zero_ok))
-        self.loop_cfg = loops
+        self.loop_cfg = {k: LoopOptions.of(c) for k, c in loops.items()}
         if set(approximators) != set(LOOP_OUTPUTS):
             raise ValueError(f"approximators for {sorted(approximators)}: expected one per loop {list(LOOP_OUTPUTS)}")
         for loop, a in approximators.items():

@@ -27,7 +27,7 @@ from .instantiate import approximator_arguments, build_scenario, build_uncertain
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
            "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
-           "validate", "uncertainty_spec", "env_ids", "batch_size", "run_duration"]
+           "validate", "uncertainty_spec", "env_ids", "batch_size", "run_duration", "compile_mode"]
 
 
 @dataclass
@@ -132,7 +132,10 @@ class SimConfig:
     dtype: str = "float64"
     log_dt: float = 0.02  # s between logged samples, a multiple of controller.dt; 0 disables trajectory logging
     integrator: str = "rk4"
-    compile: bool = False  # fast path: one compiled graph per controller period; 1.5-3 min to compile on CPU (cached)
+    # Fast path: the controller period as one compiled graph, kept on disk (docs/performance.md). "auto": compiled
+    # when a compiled period of this structure is on disk, or when the run's eager time (measured over its first
+    # periods) would exceed a compile; true: always; false: never (eager).
+    compile: str = "auto"
     progress: bool = False
     # Per period, the true lumped uncertainty Delta_i of steps 2, 3 against the approximators' N_i (metrics.json:
     # delta<i>_rms, n<i>_error_rms, n<i>_error_ratio; Delta2/Delta3 signals): one more plant evaluation per period.
@@ -242,6 +245,16 @@ def uncertainty_spec(cfg: ExperimentConfig) -> UncertaintySpec:
     return build_uncertainty(cfg.uncertainty)
 
 
+def compile_mode(value: str | bool) -> str:
+    """``sim.compile`` as ``"auto"``, ``"always"`` or ``"never"`` (from ``auto``, ``true``/``always``,
+    ``false``/``never``, any case, or a bool)."""
+    mode = {"auto": "auto", "true": "always", "always": "always", "false": "never", "never": "never"}.get(
+        str(value).lower())
+    if mode is None:
+        raise ConfigError("sim.compile", value, "auto, true or false")
+    return mode
+
+
 def validate(cfg: ExperimentConfig) -> None:
     """Check every range of ``cfg``; raises :class:`ConfigError` naming the key, the value and the range."""
     def walk(prefix: str, obj: Any) -> None:
@@ -283,6 +296,7 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("sim.dtype", s.dtype, "'float32' or 'float64'")
     if s.integrator not in INTEGRATORS:
         raise ConfigError("sim.integrator", s.integrator, f"one of {sorted(INTEGRATORS)}")
+    compile_mode(s.compile)
     e = s.envelope
     for key in ("alpha_max_deg", "beta_max_deg", "rate_max_rad_s", "mach_min"):
         _positive(f"sim.envelope.{key}", getattr(e, key))

@@ -58,6 +58,7 @@ def summarize(result: SimResult, n_envs: int) -> dict:
         "partial": bool(result.partial),
         "interrupted": bool(result.info.get("interrupted", False)),
         "wall_time_s": float(result.info["wall_time_s"]),
+        "compile": dict(result.info.get("compile", {"how": "eager"})),  # how the fast path ran: compiled, loaded, ...
         "env_steps": int(result.info["env_steps"]),
         "t_end_s": float(result.info["t_end_s"]),
         "channels": channels,

@@ -4,7 +4,6 @@ and interruption."""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import math
@@ -17,7 +16,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
-from .._lowering import compile_step, steady_loop
+from .._lowering import PrecompiledStep
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..sim.closed_loop import ControllerPeriod
@@ -30,7 +29,7 @@ from ..sim.scenarios import check_commands
 from ..vehicle import ActuatorParams, WingedCone, trim
 from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, stacked
 from .budget import check_memory
-from .config import ExperimentConfig, batch_size, env_ids, run_duration, uncertainty_spec, validate
+from .config import ExperimentConfig, batch_size, compile_mode, env_ids, run_duration, uncertainty_spec, validate
 from .grid import ParameterGrid, parameter_grid
 from .instantiate import build_approximators, build_scenario
 
@@ -244,15 +243,17 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
     period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1, telemetry=rec is not None)
     metrics = period.metrics
-    run_period = compile_step(period, B) if cfg.sim.compile else period
+    mode = compile_mode(cfg.sim.compile)
+    fast = PrecompiledStep(period, B) if mode != "never" else None
+    run_period = period
     u_prev = period.u_trim
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
     k = 0
     estimate_at = start + 5.0  # s of wall time after which the run's wall time is estimated and logged
-    grad_mode = torch.no_grad() if cfg.sim.compile else torch.inference_mode()  # compiled graphs reject inference tensors
-    with grad_mode, contextlib.ExitStack() as stance:
+    grad_mode = torch.inference_mode() if fast is None else torch.no_grad()  # compiled graphs reject inference tensors
+    with grad_mode:
         try:
             for k in range(n_ctrl + 1):
                 if k and stop is not None and stop.is_set():
@@ -262,11 +263,18 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 s = plant.hold_stuck(s)
                 vehicle.disturbance = faults.disturbance(t)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
+                if k == 1:
+                    eager_from = time.perf_counter()
+                if fast is not None and run_period is period and k in (1, AUTO_DECIDE_AT) and not last:
+                    eager_s = (time.perf_counter() - eager_from) / max(k - 1, 1)
+                    if _fast_path_pays(mode, fast, (s, u_prev, table[k]), k, n_ctrl, eager_s):
+                        run_period = fast
                 # The first period runs eagerly: it starts the filters, so that the fast path compiles one graph.
                 fn = period.control if last else run_period if k else period
                 out = fn(s, u_prev, table[k])
-                if k == 1 and cfg.sim.compile:  # compiled and checked with the full guards: skip them from now on
-                    stance.enter_context(steady_loop())
+                if fn is fast and k in (1, AUTO_DECIDE_AT):
+                    log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
+                             fast.info["path"])
                 if rec is not None and k % every == 0:
                     sample = _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl,
                                      cfg.sim.batch_size)
@@ -293,7 +301,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         except KeyboardInterrupt as err:
             interrupted = err
     wall = time.perf_counter() - start
-    info = {"wall_time_s": wall, "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
+    info = {"wall_time_s": wall, "compile": dict(fast.info) if run_period is fast else {"how": "eager"}, "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records, "env_ids": list(ids),
@@ -322,6 +330,28 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     if interrupted is not None:
         base.info["interrupted"] = True
     return base
+
+
+# sim.compile=auto: the run decides after this many eager periods, from their measured cost, whether compiling pays.
+AUTO_DECIDE_AT = 21
+# s, what a cold compile of a controller period costs: ~70-90 s on the 2-core machine (docs/performance.md).
+COMPILE_COST_S = 90.0
+
+
+def _fast_path_pays(mode: str, fast: PrecompiledStep, args: tuple, k: int, n_ctrl: int, eager_s: float) -> bool:
+    """Whether the run switches to the compiled period at period ``k`` (1 or :data:`AUTO_DECIDE_AT`): always with
+    ``sim.compile=true``; with ``auto``, at period 1 if a compiled period of this structure is on disk, and at
+    :data:`AUTO_DECIDE_AT` if the rest of the run would take longer eagerly (``eager_s`` s per period, measured)
+    than a compile."""
+    if mode == "always" or fast.on_disk(args):
+        return True
+    if k < AUTO_DECIDE_AT:
+        return False
+    remaining = (n_ctrl - k) * eager_s
+    if remaining > COMPILE_COST_S:
+        log.info("compiling the controller period: the rest of the run would take ~%.0f s eagerly", remaining)
+        return True
+    return False
 
 
 def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterGrid | None, i: int, t: float,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import torch
+from tensorboard.compat.proto.summary_pb2 import Summary
 from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
@@ -135,17 +136,20 @@ class TensorBoardLogger:
         if not self._layout_written:
             self.writer.add_custom_scalars(_layout(signals))
             self._layout_written = True
+        # Every scalar of the sample in one event (what add_scalar writes, one summary value per tag, but ~170 values
+        # per sample as one event instead of ~170 events: a tenth of the cost of logging a sample).
+        values = []
         for name, (value, comps) in signals.items():
             if name not in self._units:
                 self._units[name] = (_tags(name, comps), _scale(name, comps))
             tags, scale = self._units[name]
-            for tag, v in zip(tags, (value[0].double().cpu() * scale).tolist()):
-                self.writer.add_scalar(tag, v, step)
+            values += [Summary.Value(tag=tag, simple_value=v)
+                       for tag, v in zip(tags, (value[0].double().cpu() * scale).tolist())]
             if name in _BANDS and value.shape[0] > 1:
                 q = torch.quantile(value.double() * (180.0 / math.pi), _QUANTILES.to(value.device), dim=0)
-                for j, comp in enumerate(comps):
-                    for stat, v in zip(("p05", "p50", "p95"), q[:, j].tolist()):
-                        self.writer.add_scalar(f"batch/{name}_{comp}/{stat}", v, step)
+                values += [Summary.Value(tag=f"batch/{name}_{comp}/{stat}", simple_value=v)
+                           for j, comp in enumerate(comps) for stat, v in zip(("p05", "p50", "p95"), q[:, j].tolist())]
+        self.writer._get_file_writer().add_summary(Summary(value=values), step)
         if time.monotonic() - self._flushed >= self.flush_s:
             self.writer.flush()
             self._flushed = time.monotonic()

@@ -170,7 +170,7 @@ class ControllerPeriod:
     Measure, run the controller (its adaptation and filters included), accumulate the metrics, integrate the
     plant over the period in ``n_sub`` steps of ``dt`` with the commands held, count fit-range exits, and check
     the flight envelope, freezing diverged environments. No host synchronisation and no Python that depends on
-    the data, so that ``torch.compile`` makes one graph of it (:func:`~hsuav_torch._lowering.compile_step`).
+    the data, so that ``torch.compile`` makes one graph of it (:class:`~hsuav_torch._lowering.PrecompiledStep`).
 
     Call with the joint state ``s`` (a PlantState), the measured surfaces of the previous period ``u_prev`` (a
     ControlInput) and one row of :class:`CommandStream`. Returns a dict: ``s`` (next joint state, frozen where

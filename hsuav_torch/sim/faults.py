@@ -80,8 +80,10 @@ class Faults:
         sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         self.noise_std, self.sensor_bias = m * noise, m * sbias
         self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
-        key = seed_key(seed)
-        key = key.to(device).unsqueeze(-1) if isinstance(key, Tensor) else key  # [B, 1] against the channels
+        # A tensor even for one seed (a value the compiled period reads, not a constant of its graph): [B, 1] against
+        # the channels, or [] for one seed.
+        key = torch.as_tensor(seed_key(seed), dtype=torch.int64, device=device)
+        key = key.unsqueeze(-1) if key.dim() else key
         self.noise_keys = (key, ids.to(device).unsqueeze(-1), _NOISE_STREAM,
                            torch.arange(len(STATE_NAMES), device=device))
         self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise

@@ -142,6 +142,10 @@ class WingedCone:
     ``shared/winged_cone_data.md`` (data with sources); presets in :mod:`.presets`.
     """
 
+    # Used only to draw the multipliers and errors when the plant is built (a compiled period's structure does not
+    # depend on them: :class:`hsuav_torch._lowering.PrecompiledStep`).
+    _untraced = frozenset({"seed", "uncertainty"})
+
     n_state = 12
     n_input = 4
 
