@@ -10,7 +10,8 @@ temporary directory) and the NumPy per-environment loop measured before and afte
 2. the same command again: the compiled period is loaded from disk;
 3. a second sweep job: ``seed=7 controller.k2=12`` (other values, same structure), warm;
 4. the default run eager (``sim.compile=false``), the path every run took before compiled periods were kept;
-5. the default run without trajectory logging (``sim.log_dt=0``, warm), for the cost of logging.
+5. the default run without trajectory logging (``sim.log_dt=0``: another structure, compiled), for the cost of
+   logging.
 
 Prints wall times (the whole process, and the simulation with its compile or load, from metrics.json) and
 writes JSON. ``--duration`` shortens every run (default: the scenario's 30 s).
@@ -38,7 +39,7 @@ CASES = (
     ("make run, again (compiled period loaded)", ()),
     ("second job: other seed and k2 (loaded)", ("seed=7", "controller.k2=12")),
     ("make run, eager (sim.compile=false)", ("sim.compile=false",)),
-    ("make run, no trajectory logging (loaded)", ("sim.log_dt=0",)),
+    ("make run, no trajectory logging (compiles)", ("sim.log_dt=0",)),
 )
 
 

@@ -27,6 +27,7 @@ import logging
 import operator
 import os
 import platform
+import sys
 import time
 import types
 from pathlib import Path
@@ -36,8 +37,8 @@ import torch
 from torch import Tensor
 from torch.utils._filelock import FileLock
 
-__all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH", "SMALL_BATCH_OPTIONS",
-           "small_sum", "add_all", "batch_last", "segment_lookup", "polynomial_columns",
+__all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH",
+           "SMALL_BATCH_OPTIONS", "small_sum", "add_all", "batch_last", "segment_lookup", "polynomial_columns",
            "register_polynomials"]
 
 log = logging.getLogger(__name__)
@@ -77,12 +78,12 @@ class PrecompiledStep:
     attribute reached from it and from the call's arguments, with the layout of each tensor but not its values, and
     every Python number and string by value), the source of the package and of every other module that defines a
     class or function found there (a user's approximator), the batch size, inductor's options, torch's version, the
-    number of threads and the machine's vector instruction set. Values held in tensors (parameters, uncertainty draws, weights, states)
-    are not part of it: another seed, gain or parameter grid loads the same file, in ~3 s instead of the ~1-2 min of
-    a compile, and starts simulating without tracing anything. A loaded step is used only if its guards (the layout
-    of every tensor it reads, the Python values it was traced with) hold for the run; else it is compiled again.
-    Every call checks the guards and raises rather than run a stale graph. Concurrent sweep jobs that need the same
-    file compile it once (a file lock); the others wait and load it.
+    number of threads and the CPU's capability (its vector instructions). Values held in tensors (parameters,
+    uncertainty draws, weights, states) are not part of it: another seed, gain or parameter grid loads the same file,
+    in ~3 s instead of the ~1-2 min of a compile, and starts simulating without tracing anything. A loaded step is
+    used only if its guards (the layout of every tensor it reads, the Python values it was traced with) hold for the
+    run; else it is compiled again. Every call checks the guards and raises rather than run a stale graph.
+    Concurrent sweep jobs that need the same file compile it once (a file lock); the others wait and load it.
 
     ``info`` says what the first call did: ``how`` (``"compiled"``, ``"loaded"``, ``"reused"`` within the process),
     ``seconds`` and ``path``.
@@ -250,8 +251,11 @@ def _describe(obj: Any, out: list[str], seen: dict[int, tuple[int, Any]], module
 @functools.lru_cache(maxsize=None)
 def _source_digest(module: str) -> str:
     """A digest of the source of ``module``'s package (every ``.py`` file of the package, or the module's file),
-    empty for built-in and C modules."""
-    spec = importlib.util.find_spec(module.partition(".")[0]) if module else None
+    empty for built-in and C modules, the standard library and torch (its version is part of the key)."""
+    top = module.partition(".")[0]
+    if not top or top == "torch" or top in sys.stdlib_module_names:
+        return ""
+    spec = importlib.util.find_spec(top)
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
         return ""
     origin = Path(spec.origin)

@@ -75,8 +75,8 @@ def _start_long_run(out: Path, settle: float) -> subprocess.Popen:
     # Eager: with sim.compile=auto a 600 s run compiles its period first, and a first signal then waits for the compile
     # to end (a second interrupts at once); this tests the interrupted simulation.
     proc = subprocess.Popen([sys.executable, "-m", "hsuav_torch.run", "sim.duration=600", "sim.progress=false",
-                             "sim.compile=false", f"hydra.run.dir={out}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                             "sim.compile=false", f"hydra.run.dir={out}"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (out / "config_resolved.json").exists() and time.time() < deadline:
         time.sleep(0.2)

@@ -34,8 +34,9 @@ from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES", "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows",
-           "b1_inverse_rows", "matvec", "transpose", "solve3", "throttle_for_thrust_coefficient"]
+__all__ = ["DynamicSurfaceController", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES",
+           "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows", "b1_inverse_rows", "matvec", "transpose", "solve3",
+           "throttle_for_thrust_coefficient"]
 
 Columns = tuple[Tensor, ...]  # a vector [B, n] as its n columns [B]
 Rows = tuple[Columns, ...]  # a matrix [B, n, k] as its entries [B], row by row

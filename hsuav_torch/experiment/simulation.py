@@ -301,7 +301,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         except KeyboardInterrupt as err:
             interrupted = err
     wall = time.perf_counter() - start
-    info = {"wall_time_s": wall, "compile": dict(fast.info) if run_period is fast else {"how": "eager"}, "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
+    info = {"wall_time_s": wall, "compile": dict(fast.info) if run_period is fast else {"how": "eager"},
+            "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records, "env_ids": list(ids),

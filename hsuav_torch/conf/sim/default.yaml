@@ -6,7 +6,7 @@ dtype: float64
 log_dt: 0.02       # s between logged samples (0: no trajectory logging)
 integrator: rk4
 approximation_metrics: true  # Delta_i (true lumped uncertainty) against N_i each period: metrics, signals
-compile: auto      # fast path, one compiled graph per period kept on disk: auto (when it pays or is on disk), true, false
+compile: auto      # fast path (a compiled period kept on disk): auto (when on disk or it pays), true, false
 progress: true     # tqdm bar when run in a terminal
 envelope:          # an environment leaving it counts as diverged: frozen, reported
   alpha_max_deg: 30.0
