@@ -61,14 +61,13 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     from hsuav_torch._lowering import PrecompiledStep
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
     from hsuav_torch.sim.result import SignalRecorder
-    from hsuav_torch.vehicle.state import INPUT_NAMES, STATE_NAMES, stacked
 
     cfg = _cfg(batch, dtype, device)
     cfg.sim.compile = compiled
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, telemetry=False)  # no logging
+    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
     run = PrecompiledStep(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
@@ -78,7 +77,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
             nonlocal out
             for _ in range(n):
                 out = run(out["s"], out["u_meas"], row)
-                bool(out["new"].any())  # simulate's per-period host check
+                bool(out["alarm"])  # simulate's per-period host check
 
         t0 = time.perf_counter()
         loop(3)  # warm-up (and compilation)
@@ -114,8 +113,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
             split["adaptation (in controller)"] = timed(
                 lambda: [ctrl.approx[k].adapt(X, z, cfg.controller.dt) for k in ("loop2", "loop3")])
             rec = SignalRecorder(4 * steps + 16)
-            split["logging one sample"] = timed(lambda: rec.record(0.0, x=(stacked(x), STATE_NAMES),
-                                                                   u=(stacked(u), INPUT_NAMES)))
+            split["logging one sample"] = timed(lambda: rec.record(0.0, (period.sample(c), period.layout)))
     per_step = total / steps
     return {"batch": batch, "dtype": dtype, "device": device, "path": "compiled" if compiled else "eager",
             "steps": steps, "env_steps_per_s": batch / per_step, "step_ms": per_step * 1e3,

@@ -38,8 +38,8 @@ from torch import Tensor
 from torch.utils._filelock import FileLock
 
 __all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH",
-           "SMALL_BATCH_OPTIONS", "small_sum", "add_all", "batch_last", "segment_lookup", "polynomial_columns",
-           "register_polynomials"]
+           "SMALL_BATCH_OPTIONS", "COLD_COMPILE_S", "small_sum", "add_all", "batch_last", "segment_lookup",
+           "polynomial_columns", "register_polynomials"]
 
 log = logging.getLogger(__name__)
 
@@ -51,17 +51,23 @@ def compiled() -> bool:
 
 # --- how a period is compiled ------------------------------------------------------------------------------------
 # Large batches: inductor's vectorisation forced on, over all cores (its heuristic falls back to scalar C++ loops
-# for any fused kernel with 35 or more strided loads). Small batches: its defaults (scalar code where vectors would
-# be mostly masked tails) on one thread (at B = 1 the OpenMP barrier between fused loops costs more than the loops),
-# and the per-call cost of the graph's ~250 small buffers cut: the C++ wrapper instead of Python allocating them,
-# one pool allocation instead of one malloc each (memory_planning), cats computed elementwise instead of as ~320
-# aliasing views of their output (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many
-# minutes to compile), and no second per-call check of the ~70 input layouts (size_asserts; dynamo's tensor
-# guards check them).
+# for any fused kernel with 35 or more strided loads). Small batches: scalar C++ only (no vectorised loops, whose
+# lanes would be mostly masked tails: the compile's code generation and C++ compile take half as long, and the
+# period runs as fast at B = 1 and faster at B = 32, docs/performance.md, session 12) on one thread (at B = 1 the
+# OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
+# files (cpp_wrapper_build_separate: the wrapper at -O1), and the per-call cost of the graph's ~250 small buffers
+# cut: the C++ wrapper instead of Python allocating them, one pool allocation instead of one malloc each
+# (memory_planning), cats computed elementwise instead of as ~320 aliasing views of their output
+# (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile), and no second
+# per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them).
 INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
-SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp_wrapper": True, "memory_planning": True, "force_pointwise_cat": True,
+SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
+                       "cpp_wrapper_build_separate": True, "memory_planning": True, "force_pointwise_cat": True,
                        "size_asserts": False}
 SMALL_BATCH = 256
+# s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
+# large batch (docs/performance.md, session 12: 52-60 s at B = 1 and B = 32, 108-116 s at B = 4096).
+COLD_COMPILE_S = {"small": 60.0, "large": 110.0}
 
 
 def _options(batch_size: int) -> dict:
@@ -86,13 +92,15 @@ class PrecompiledStep:
     Concurrent sweep jobs that need the same file compile it once (a file lock); the others wait and load it.
 
     ``info`` says what the first call did: ``how`` (``"compiled"``, ``"loaded"``, ``"reused"`` within the process),
-    ``seconds`` and ``path``.
+    ``seconds`` and ``path``; ``cold_compile_s`` is what a compile of it costs on the 2-core machine (s, measured:
+    :data:`COLD_COMPILE_S`).
     """
 
     _IN_PROCESS: dict[str, Any] = {}
 
     def __init__(self, step: Callable, batch_size: int, cache_dir: str | os.PathLike | None = None) -> None:
         self.step, self.options = step, _options(batch_size)
+        self.cold_compile_s = COLD_COMPILE_S["small" if batch_size < SMALL_BATCH else "large"]
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.info: dict[str, Any] = {}
         self._fn: Any = None
@@ -251,12 +259,24 @@ def _describe(obj: Any, out: list[str], seen: dict[int, tuple[int, Any]], module
 @functools.lru_cache(maxsize=None)
 def _source_digest(module: str) -> str:
     """A digest of the source of ``module``'s package (every ``.py`` file of the package, or the module's file),
-    empty for built-in and C modules, the standard library and torch (its version is part of the key)."""
+    empty for built-in and C modules, the standard library and torch (its version is part of the key). A module
+    without a source file to read (the ``__main__`` of a notebook, a REPL or ``python -c``, or one made at run time)
+    gives a digest of this process: what it defines may change in any session, so its steps are not reused by
+    other processes."""
     top = module.partition(".")[0]
     if not top or top == "torch" or top in sys.stdlib_module_names:
         return ""
-    spec = importlib.util.find_spec(top)
-    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+    if top == "__main__":
+        path = getattr(sys.modules.get("__main__"), "__file__", None)
+        spec = importlib.util.spec_from_file_location("__main__", path) if path else None
+    else:
+        try:
+            spec = importlib.util.find_spec(top)
+        except ValueError:  # in sys.modules with no __spec__
+            spec = None
+    if spec is None or spec.origin is None:
+        return f"process {os.getpid()} {time.time()}"
+    if not spec.origin.endswith(".py"):
         return ""
     origin = Path(spec.origin)
     files = sorted(origin.parent.rglob("*.py")) if origin.name == "__init__.py" else [origin]

@@ -251,3 +251,29 @@ def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
     tags = acc.Tags()["scalars"]
     assert "x/alpha" in tags and "weights/loop3/W_norm" in tags
     assert not any(re.match(r"weights/[WV]\d/", t) for t in tags)
+
+
+def test_event_file_checksums_are_tensorboards(tmp_path: Path) -> None:
+    """The event file's vectorised masked CRC-32C equals tensorboard's (pure Python) for messages of every length
+    class, and tensorboard's reader (which checks both checksums of every record) reads back what it wrote."""
+    import random
+
+    from tensorboard.compat.proto.event_pb2 import Event
+    from tensorboard.compat.proto.summary_pb2 import Summary
+    from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import masked_crc32c as reference
+
+    from hsuav_torch.experiment.event_file import EventFile, masked_crc32c
+
+    rng = random.Random(0)
+    for n in (0, 1, 7, 8, 9, 63, 64, 65, 1000, 4095, 4096, 4097, 8192, 8193, 20_000):
+        data = bytes(rng.getrandbits(8) for _ in range(n))
+        assert masked_crc32c(data) == reference(data), n
+    f = EventFile(tmp_path)
+    for step in range(300):  # steps past 127 and 16383 change the event's length
+        f.add_event(Event(wall_time=1.0, step=step * 100, summary=Summary(value=[
+            Summary.Value(tag="x/alpha", simple_value=0.5 * step)])))
+    f.close()
+    acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    acc.Reload()
+    values = acc.Scalars("x/alpha")
+    assert [v.step for v in values] == [s * 100 for s in range(300)] and values[-1].value == 149.5

@@ -111,6 +111,28 @@ def test_structure_key_ignores_values_and_follows_structure() -> None:
             assert key(**over) != base, over
 
 
+def test_structure_key_of_a_step_defined_in_a_script_or_a_session(tmp_path) -> None:
+    """A step whose class lives in ``__main__``: a script's file is digested (two runs of it share the key), a
+    session without a file (``python -c``, a notebook) gets a key of its own process (never reused by another)."""
+    code = ("import torch\nfrom hsuav_torch._lowering import structure_key\n"
+            "class Step:\n    def __init__(self):\n        self.w = torch.zeros(2)\n"
+            "    def __call__(self, x):\n        return x + self.w\n"
+            "print(structure_key(Step(), (torch.ones(2),), {}))\n")
+    script = tmp_path / "step_script.py"
+    script.write_text(code)
+
+    def key(*args: str) -> str:
+        done = subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.strip()
+
+    first = key(str(script))
+    assert key(str(script)) == first
+    assert key("-c", code) != key("-c", code)
+    script.write_text(code.replace("x + self.w", "x - self.w"))  # an edit of the script: another key
+    assert key(str(script)) != first
+
+
 class _Key(Exception):
     """Raised with a compiled period's key in place of compiling it."""
 
@@ -319,7 +341,7 @@ def test_plant_rk4_over_named_state_equals_a_written_out_rk4(monkeypatch) -> Non
     x = tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g)
     u = tr.u.expand(B, 4) + 0.2 * torch.randn(B, 4, dtype=torch.float64, generator=g)  # some beyond 20 deg
     s = plant.initial_state(x, u)
-    faults.update(0.0, torch.stack(s.actuators[:3], -1))
+    faults.update(0.0, s.actuators[:3])
     assert faults.stuck.any() and not faults.stuck.all()
     uc = H.named(H.ControlInput, u + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g))
     flat = lambda p: torch.cat((H.stacked(p.vehicle), H.stacked(p.actuators)), -1)  # noqa: E731
@@ -361,7 +383,7 @@ def test_period_inputs_and_outputs_keep_one_layout(batch: int) -> None:
     cfg.sim.batch_size, cfg.sim.log_dt = batch, 0.0
     cfg = as_experiment_config(cfg)
     _, plant, ctrl, scenario, tr = build(cfg)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 2, telemetry=False)
+    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 2, outputs="state")
     with torch.inference_mode():
         out = period(s, period.u_trim, table[0])
     for leaves in (s, period.u_trim, out["s"], out["u_meas"]):
@@ -394,9 +416,11 @@ def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) 
 def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> None:
     """sim.compile=auto: compiled from period 1 when a compiled period of the structure exists; else eager until
     AUTO_DECIDE_AT, then compiled only if the rest of the run would take longer eagerly than a compile."""
-    from hsuav_torch.experiment.simulation import AUTO_DECIDE_AT, COMPILE_COST_S, _fast_path_pays
+    from hsuav_torch.experiment.simulation import AUTO_DECIDE_AT, _fast_path_pays
 
     class Fast:
+        cold_compile_s = 60.0
+
         def __init__(self, on_disk: bool) -> None:
             self.stored = on_disk
 
@@ -404,7 +428,7 @@ def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> 
             return self.stored
 
     n = 100_000
-    slow = 2 * COMPILE_COST_S / n  # s per eager period: the run would take twice a compile
+    slow = 2 * Fast.cold_compile_s / n  # s per eager period: the run would take twice a compile
     assert _fast_path_pays("auto", Fast(True), (), 1, n, 0.0)
     assert not _fast_path_pays("auto", Fast(False), (), 1, n, slow)
     assert _fast_path_pays("auto", Fast(False), (), AUTO_DECIDE_AT, n, slow)

@@ -28,10 +28,14 @@ def _cfg(overrides: dict | None = None, duration: float = 3.0) -> ExperimentConf
 
 def test_diverging_environments_are_isolated() -> None:
     # Environments 1 and 4 keep 2 % of their pitch control power: statically unstable, they depart.
-    bad = simulate_quiet(_cfg({"1": {"Cm_control": 0.02}, "4": {"Cm_control": 0.02}}))
+    with pytest.warns(RuntimeWarning, match=r"validity range of the aerodynamic fits .* environments \[[14]"):
+        bad = H.simulate(_cfg({"1": {"Cm_control": 0.02}, "4": {"Cm_control": 0.02}}))
     good = simulate_quiet(_cfg())
     div = bad.metrics["diverged"].bool()
     assert div.tolist() == [False, True, False, False, True, False]
+    # They leave the aerodynamic fits' range on the way out (counted per environment by the period), the others not.
+    assert (bad.info["fit_range_exit_steps"] > 0).tolist() == div.tolist()
+    assert not good.info["fit_range_exit_steps"].any()
     assert not good.metrics["diverged"].bool().any()
     keep = ~div
     for name, v in bad.metrics.items():

@@ -623,7 +623,7 @@ def adapted_approximators(cfg: ExperimentConfig | Any, duration_s: float) -> dic
     cfg = _linear_config(cfg if cfg is not None else ExperimentConfig())
     vehicle, plant, ctrl, scenario, tr = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, telemetry=False)
+    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, outputs="state")
     u_prev = period.u_trim
     with torch.no_grad():
         for k in range(n):
@@ -666,7 +666,7 @@ def step_response_check(cfg: ExperimentConfig | Any, model: ClosedLoopLinear, co
         getattr(cfg.approximator, loop).adapt = False
     vehicle, plant, ctrl, scenario, tr = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, s, _ = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, telemetry=True)
+    period, s, _ = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
     names = period.names
     row = torch.tensor(_trim_row(names, tr), dtype=torch.float64)
     row[names.index(command)] += step

@@ -286,14 +286,14 @@ def _rollout(cfg, leaves: Mapping[str, Tensor], channels: Sequence[str], window:
         keep.add(id(buf))
     dtc = cfg.controller.dt
     n = round(cfg.sim.duration / dtc)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, telemetry=True)
+    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
     metrics, faults = period.metrics, plant.faults
     u_prev = period.u_trim
     sums = _Sums(channels)
     with _saved_weights_copied(ctrl.approx.values()):
         for k in range(n + 1):  # as simulate's loop (hsuav_torch/experiment/simulation.py), without logging
             t = k * dtc
-            faults.update(t, torch.stack(s.actuators[:3], -1))
+            faults.update(t, s.actuators[:3])
             s = plant.hold_stuck(s)
             vehicle.disturbance = faults.disturbance(t)
             last = k == n
@@ -304,9 +304,8 @@ def _rollout(cfg, leaves: Mapping[str, Tensor], channels: Sequence[str], window:
                 on_period(k, out, ctrl)
             if last:
                 break
-            vehicle.count_exits(out["exits"], warn=False)
             new = out["new"]
-            if bool(new.any()):
+            if bool(out["alarm"]) and bool(new.any()):
                 metrics.mark_diverged(new, t + dtc, out["reason"])
             s, u_prev = out["s"], out["u_meas"]
             if window is not None and (k + 1) % window == 0 and k + 1 < n:

@@ -5,6 +5,7 @@ and interruption."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import threading
@@ -24,10 +25,10 @@ from ..sim.faults import Faults
 from ..sim.feasibility import Feasibility, screen
 from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
 from ..sim.plant import ActuatedPlant
-from ..sim.result import SignalRecorder, SimResult
+from ..sim.result import Layout, SignalRecorder, SimResult, split
 from ..sim.scenarios import check_commands
 from ..vehicle import ActuatorParams, WingedCone, trim
-from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, stacked
+from ..vehicle.state import STATE_NAMES, stacked
 from .budget import check_memory
 from .config import ExperimentConfig, batch_size, compile_mode, env_ids, run_duration, uncertainty_spec, validate
 from .grid import ParameterGrid, parameter_grid
@@ -186,12 +187,12 @@ def command_limits(cfg: ExperimentConfig) -> dict[str, tuple[float, float]]:
 
 
 def controller_period(cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
-                      n_periods: int, telemetry: bool = True) -> tuple[ControllerPeriod, Any, Any]:
+                      n_periods: int, outputs: str = "telemetry") -> tuple[ControllerPeriod, Any, Any]:
     """(period, initial joint state, commands) of :meth:`ControllerPeriod.at_trim` for the objects :func:`build`
     made of ``cfg``, with its steps, envelope and command limits."""
     return ControllerPeriod.at_trim(plant, ctrl, scenario, tr, n_periods, dt=cfg.sim.dt, dtc=cfg.controller.dt,
                                     envelope=cfg.sim.envelope, limits=command_limits(cfg),
-                                    params=cfg.scenario.params, telemetry=telemetry,
+                                    params=cfg.scenario.params, outputs=outputs,
                                     approximation=cfg.sim.approximation_metrics)
 
 
@@ -241,7 +242,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1, telemetry=rec is not None)
+    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1,
+                                         outputs="state" if rec is None else "sample")
     metrics = period.metrics
     mode = compile_mode(cfg.sim.compile)
     fast = PrecompiledStep(period, B) if mode != "never" else None
@@ -259,7 +261,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k and stop is not None and stop.is_set():
                     raise KeyboardInterrupt("stop requested")
                 t = k * dtc
-                faults.update(t, torch.stack(s.actuators[:3], -1))
+                faults.update(t, s.actuators[:3])
                 s = plant.hold_stuck(s)
                 vehicle.disturbance = faults.disturbance(t)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
@@ -276,20 +278,21 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
                 if rec is not None and k % every == 0:
-                    sample = _record(rec, t, out["x"], out["u_meas"], out["u_cmd"], out["cmd"], out["tel"], ctrl,
-                                     cfg.sim.batch_size)
+                    blocks = _record(rec, t, period.sample(out) if last else out["sample"], period.layout,
+                                     ctrl, cfg.sim.batch_size)
                     if on_sample is not None:
-                        on_sample(t, sample)
+                        on_sample(t, {name: signal for block in blocks for name, signal in split(*block).items()})
                 if last:
                     break
-                vehicle.count_exits(out["exits"])
-                new = out["new"]
-                if bool(new.any()):
-                    x_last = stacked(s.vehicle)
-                    records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]), x_last[i],
-                                                   screened and screened["feasibility"])
-                                for i in torch.nonzero(new).flatten().tolist()]
-                    metrics.mark_diverged(new, t + dtc, out["reason"])
+                if bool(out["alarm"]):  # one host check per period: a divergence or a fit-range exit
+                    vehicle.warn_exits()
+                    new = out["new"]
+                    if bool(new.any()):
+                        x_last = stacked(s.vehicle)
+                        records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]),
+                                                       x_last[i], screened and screened["feasibility"])
+                                    for i in torch.nonzero(new).flatten().tolist()]
+                        metrics.mark_diverged(new, t + dtc, out["reason"])
                 s, u_prev = out["s"], out["u_meas"]
                 if progress is not None and k % 500 == 0:
                     progress(k / n_ctrl)
@@ -335,21 +338,19 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
 
 # sim.compile=auto: the run decides after this many eager periods, from their measured cost, whether compiling pays.
 AUTO_DECIDE_AT = 21
-# s, what a cold compile of a controller period costs: ~70-90 s on the 2-core machine (docs/performance.md).
-COMPILE_COST_S = 90.0
 
 
 def _fast_path_pays(mode: str, fast: PrecompiledStep, args: tuple, k: int, n_ctrl: int, eager_s: float) -> bool:
     """Whether the run switches to the compiled period at period ``k`` (1 or :data:`AUTO_DECIDE_AT`): always with
     ``sim.compile=true``; with ``auto``, at period 1 if a compiled period of this structure is on disk, and at
     :data:`AUTO_DECIDE_AT` if the rest of the run would take longer eagerly (``eager_s`` s per period, measured)
-    than a compile."""
+    than a cold compile (:attr:`PrecompiledStep.cold_compile_s`)."""
     if mode == "always" or fast.on_disk(args):
         return True
     if k < AUTO_DECIDE_AT:
         return False
     remaining = (n_ctrl - k) * eager_s
-    if remaining > COMPILE_COST_S:
+    if remaining > fast.cold_compile_s:
         log.info("compiling the controller period: the rest of the run would take ~%.0f s eagerly", remaining)
         return True
     return False
@@ -379,39 +380,27 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterG
     return record
 
 
-def _record(rec: SignalRecorder, t: float, x: VehicleState, u: ControlInput, u_cmd: ControlInput,
-            cmd: dict[str, Tensor], tel: dict[str, Tensor], ctrl: DynamicSurfaceController, point_size: int
-            ) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
-    """Record one sample of every logged signal; returns it (name -> (Tensor [B, n], component names)). The adapted
-    tensors are those of the first environment of each block of ``point_size`` (each grid point's environment 0):
-    [G, n]."""
-    x2 = ("alpha", "beta", "mu")
-    sig = {"x": (stacked(x), STATE_NAMES), "u": (stacked(u), INPUT_NAMES), "u_cmd": (stacked(u_cmd), INPUT_NAMES),
-           "x2d": (tel["x2d"], x2), "x3d": (tel["x3d"], ("p", "q", "r")), "z2": (tel["z2"], x2),
-           "z3": (tel["z3"], ("p", "q", "r")), "N2": (tel["N2"], x2), "N3": (tel["N3"], ("p", "q", "r")),
-           "r2": (tel["r2"], x2), "v3": (tel["v3"], ("p", "q", "r")),
-           "lyapunov": (tel["lyapunov"].unsqueeze(-1), ("V",))}
-    if "Delta2" in tel:
-        sig["Delta2"], sig["Delta3"] = (tel["Delta2"], x2), (tel["Delta3"], ("p", "q", "r"))
-    if "x2c" in cmd:
-        sig["x2c"] = (cmd["x2c"], x2)
-    if "x1c" in cmd:
-        sig["x1c"] = (cmd["x1c"], ("gamma", "chi"))
-        sig["ref1"] = (tel["ref1"], ("gamma", "chi"))
-        sig["z1"] = (tel["z1"], ("gamma", "chi"))
-        sig["N1"] = (tel["N1"], ("alpha", "mu"))
-    for loop, a in ctrl.approx.items():
-        norms = a.weight_norms()
-        if norms:
-            sig[f"weight_norm_{loop}"] = (torch.stack(list(norms.values()), -1), tuple(norms))
+def _record(rec: SignalRecorder, t: float, sample: Tensor, layout: Layout, ctrl: DynamicSurfaceController,
+            point_size: int) -> list[tuple[Tensor, Layout]]:
+    """Record one sample of every logged signal, in two blocks: the period's ``sample`` [B, n] (columns as ``layout``,
+    :attr:`ControllerPeriod.layout`) and the approximators' adapted tensors [G, k] of the first environment of
+    each block of ``point_size`` (each grid point's environment 0). Returns the blocks, (tensor, layout) each."""
+    weights, weight_layout = [], {}
     # Every adapted tensor of environment 0 (of each grid point), per loop: W3_env0 is the paper's Fig. 7.
     for i, (loop, a) in enumerate(ctrl.approx.items(), start=1):
-        if loop == "loop1" and "z1" not in tel:
+        if loop == "loop1" and "z1" not in layout:
             continue  # step 1 exists in flight-path mode only
         for name in a._gains():
             w = a._deviation(name) if name in ("C", "Wd") else getattr(a, name)
             w0 = w[::point_size].reshape(-1, w.shape[1], w[0].numel() // w.shape[1])
-            comps = tuple(f"{name.lower()}{r}_{c}" for r in range(w0.shape[1]) for c in range(w0.shape[2]))
-            sig[f"{name}{i}_env0"] = (w0.flatten(1), comps)
-    rec.record(t, **sig)
-    return sig
+            weights.append(w0.flatten(1))
+            weight_layout[f"{name}{i}_env0"] = _weight_components(name, w0.shape[1], w0.shape[2])
+    blocks = [(sample, layout)] + ([(torch.cat(weights, -1), weight_layout)] if weights else [])
+    rec.record(t, *blocks)
+    return blocks
+
+
+@functools.lru_cache(maxsize=None)
+def _weight_components(name: str, rows: int, cols: int) -> tuple[str, ...]:
+    """The component names of an adapted tensor ``name`` [rows, cols]: ``<name lowercased><row>_<col>``."""
+    return tuple(f"{name.lower()}{r}_{c}" for r in range(rows) for c in range(cols))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import time
 from pathlib import Path
 
@@ -13,8 +14,10 @@ from tensorboard.compat.proto.summary_pb2 import Summary
 from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
+from torch.utils.tensorboard.writer import FileWriter
 
 from ..sim.result import SimResult, signal_units
+from .event_file import EventFile
 
 __all__ = ["TensorBoardLogger"]
 
@@ -106,6 +109,68 @@ def _fmt(v: float | None) -> str:
     return "n/a" if v is None or not math.isfinite(v) else f"{v:.4g}"
 
 
+def _varint(n: int) -> bytes:
+    """``n`` (>= 0) as a protobuf varint."""
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+class _SampleEncoding:
+    """The scalars of a logged sample as one serialised ``Summary``: every tag's bytes are fixed for a run, so a sample
+    is its values (environment 0's components in the logged units, then the batch percentiles of the errors) packed
+    between them with one ``struct.pack``. The same bytes as a ``Summary`` of ``Summary.Value(tag, simple_value)``
+    entries in that order (protobuf's encoding: a Value is field 1 of Summary, its tag field 1, simple_value field 2,
+    a 32-bit float)."""
+
+    def __init__(self, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
+        self.names = tuple(signals)
+        self.bands = tuple(n for n in _BANDS if n in signals and signals[n][0].shape[0] > 1)
+        tags = [t for name, (_, comps) in signals.items() for t in _tags(name, comps)]
+        tags += [f"batch/{name}_{comp}/{stat}" for name in self.bands for stat in ("p05", "p50", "p95")
+                 for comp in signals[name][1]]
+        self.scale = torch.cat([_scale(name, comps) for name, (_, comps) in signals.items()])
+        prefixes = []
+        for tag in tags:
+            t = tag.encode()
+            value = b"\x0a" + _varint(len(t)) + t + b"\x15"  # tag (field 1, bytes), simple_value (field 2, float)
+            prefixes.append(b"\x0a" + _varint(len(value) + 4) + value)
+        self.prefixes = prefixes
+        self.format = "<" + "".join(f"{len(p)}sf" for p in prefixes)
+
+    def summary(self, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> Summary:
+        """The sample's ``Summary`` (one value per tag)."""
+        first = torch.cat([value[0] for value, _ in signals.values()]).to(torch.float64).cpu()  # [B, n] each
+        parts = [first * self.scale]
+        for name in self.bands:  # rows p05, p50, p95, components along them
+            v = signals[name][0].double()
+            parts.append(torch.quantile(v * (180.0 / math.pi), _QUANTILES.to(v.device), dim=0).cpu().flatten())
+        values = torch.cat(parts).to(torch.float32).tolist()  # float32 as the field: out-of-range values become inf
+        return Summary.FromString(struct.pack(self.format, *(x for pair in zip(self.prefixes, values) for x in pair)))
+
+
+class _FileWriter(FileWriter):
+    """torch's ``FileWriter`` over an :class:`~.event_file.EventFile`: events written where they are made, with a
+    vectorised checksum, instead of through tensorboard's writer thread (whose pure-Python CRC, holding the GIL, cost a
+    logged run ~1 ms per sample)."""
+
+    def __init__(self, log_dir: str) -> None:  # not FileWriter's: it would open the threaded writer
+        self.event_writer = EventFile(log_dir)
+
+
+class _SummaryWriter(SummaryWriter):
+    """``SummaryWriter`` whose events go to an :class:`~.event_file.EventFile` (:class:`_FileWriter`)."""
+
+    def _get_file_writer(self) -> FileWriter:
+        if self.all_writers is None or self.file_writer is None:
+            self.file_writer = _FileWriter(self.log_dir)
+            self.all_writers = {self.file_writer.get_logdir(): self.file_writer}
+        return self.file_writer
+
+
 class TensorBoardLogger:
     """Writes a run to TensorBoard event files under ``log_dir``, live: :meth:`log_sample` is called by the simulation
     at every logged sample and the events reach the disk every ``flush_s`` seconds of wall time, so TensorBoard
@@ -122,10 +187,10 @@ class TensorBoardLogger:
 
     def __init__(self, log_dir: Path, flush_s: float = 5.0, weight_elements: bool = True) -> None:
         self.log_dir, self.weight_elements = Path(log_dir), weight_elements
-        self.writer = SummaryWriter(log_dir=str(log_dir), flush_secs=max(flush_s, 1))
+        self.writer = _SummaryWriter(log_dir=str(log_dir))
         self.flush_s, self._flushed = flush_s, time.monotonic()
         self._layout_written = False
-        self._units: dict[str, tuple[list[str], Tensor]] = {}  # name -> (tags, factor to the logged units)
+        self._sample: _SampleEncoding | None = None
 
     def log_sample(self, t: float, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
         """One logged sample at time ``t`` (s): ``signals`` maps a name to (values [B, n], component names), as the
@@ -137,19 +202,11 @@ class TensorBoardLogger:
             self.writer.add_custom_scalars(_layout(signals))
             self._layout_written = True
         # Every scalar of the sample in one event (what add_scalar writes, one summary value per tag, but ~170 values
-        # per sample as one event instead of ~170 events: a tenth of the cost of logging a sample).
-        values = []
-        for name, (value, comps) in signals.items():
-            if name not in self._units:
-                self._units[name] = (_tags(name, comps), _scale(name, comps))
-            tags, scale = self._units[name]
-            values += [Summary.Value(tag=tag, simple_value=v)
-                       for tag, v in zip(tags, (value[0].double().cpu() * scale).tolist())]
-            if name in _BANDS and value.shape[0] > 1:
-                q = torch.quantile(value.double() * (180.0 / math.pi), _QUANTILES.to(value.device), dim=0)
-                values += [Summary.Value(tag=f"batch/{name}_{comp}/{stat}", simple_value=v)
-                           for j, comp in enumerate(comps) for stat, v in zip(("p05", "p50", "p95"), q[:, j].tolist())]
-        self.writer._get_file_writer().add_summary(Summary(value=values), step)
+        # per sample as one event instead of ~170 events), encoded from the tags' bytes (fixed per run) and the values
+        # gathered in one tensor: no Python object per value.
+        if self._sample is None or self._sample.names != tuple(signals):
+            self._sample = _SampleEncoding(signals)
+        self.writer._get_file_writer().add_summary(self._sample.summary(signals), step)
         if time.monotonic() - self._flushed >= self.flush_s:
             self.writer.flush()
             self._flushed = time.monotonic()

@@ -18,6 +18,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
+from ..columns import columns
 from ..counter_rng import environment_indices, normal, seed_key
 from ..vehicle.state import STATE_NAMES, VehicleState, named, stacked
 
@@ -95,8 +96,9 @@ class Faults:
         """Whether this run has any fault or disturbance."""
         return self.has_surface_faults or self.has_sensor_faults or self.has_disturbance or self.stuck_index is not None
 
-    def update(self, t: float, surfaces: Tensor) -> None:
-        """Activate the actuator faults at ``onset_time``; ``surfaces`` [B, 3] are the current positions (rad)."""
+    def update(self, t: float, surfaces: Sequence[Tensor]) -> None:
+        """Activate the actuator faults at ``onset_time``; ``surfaces`` are the current positions (rad) of the left
+        and right elevons and the rudder, as columns [B] (a PlantState's ``actuators[:3]``) or a tensor [B, 3]."""
         if self.has_sensor_faults:
             self.time.fill_(t)
         if t < self.cfg.onset_time:
@@ -105,10 +107,11 @@ class Faults:
         if self.stuck_index is None or bool(self.stuck.any()):
             return
         i = self.stuck_index
-        at = surfaces[:, i] if self.cfg.stuck_at_deg is None else torch.full_like(surfaces[:, i],
-                                                                                    math.radians(self.cfg.stuck_at_deg))
+        position = columns(surfaces)[i]
+        if self.cfg.stuck_at_deg is not None:
+            position = torch.full_like(position, math.radians(self.cfg.stuck_at_deg))
         self.stuck[:, i] = self.mask
-        self.stuck_position[:, i] = at
+        self.stuck_position[:, i] = position
 
     def effective_surfaces(self, surfaces: Tensor) -> Tensor:
         """Deflections [B, 3] (left, right, rudder) the airframe feels: effectiveness x position + bias."""

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Mapping
 
 import torch
 from torch import Tensor
 
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 
-__all__ = ["SimResult", "SignalRecorder", "signal_units"]
+__all__ = ["SimResult", "SignalRecorder", "Layout", "signal_units", "columns_of", "split"]
 
 _STATE_UNITS = dict(zip(STATE_NAMES, ("m", "m", "m", "m/s", "rad", "rad", "rad", "rad", "rad", "rad/s", "rad/s",
                                       "rad/s")))
@@ -59,30 +60,58 @@ class SimResult:
         return s[..., self.components[name].index(component)]
 
 
+Layout = Mapping[str, tuple[str, ...]]  # signal name -> component names, in column order
+
+
 class SignalRecorder:
-    """Collects decimated samples of named signals during a run, preallocated for ``n_samples``."""
+    """Collects decimated samples of named signals during a run, preallocated for ``n_samples``.
+
+    A sample is a few blocks, each a tensor [N, n] whose columns are named signals (its layout: name -> component
+    names, in column order; N the batch, or the grid's points for per-point signals), stored with one copy per
+    block. :meth:`result` gives every signal as a view [T, N, k] of its block's buffer."""
 
     def __init__(self, n_samples: int) -> None:
         self.n_samples, self.count = n_samples, 0
         self.time = torch.empty(n_samples, dtype=torch.float64)
-        self.buffers: dict[str, Tensor] = {}
-        self.components: dict[str, tuple[str, ...]] = {}
+        self.buffers: list[Tensor] = []
+        self.layouts: list[Layout] = []
 
-    def record(self, t: float, **signals: tuple[Tensor, tuple[str, ...]]) -> None:
-        """Store one sample; each keyword is ``name=(tensor [B, n], component_names)``."""
+    def record(self, t: float, *blocks: tuple[Tensor, Layout]) -> None:
+        """Store one sample: ``blocks`` of (tensor [N, n], layout), the same layouts at every sample."""
         if self.count >= self.n_samples:
             return
         i = self.count
+        if not self.buffers:
+            for value, layout in blocks:
+                if value.shape[1] != sum(len(c) for c in layout.values()):
+                    raise ValueError(f"a block of {value.shape[1]} columns for a layout of "
+                                     f"{sum(len(c) for c in layout.values())}: {list(layout)}")
+                self.buffers.append(torch.empty((self.n_samples, *value.shape), dtype=value.dtype, device="cpu"))
+                self.layouts.append(dict(layout))
         self.time[i] = t
-        for name, (value, comps) in signals.items():
-            if name not in self.buffers:
-                self.buffers[name] = torch.empty((self.n_samples, *value.shape), dtype=value.dtype, device="cpu")
-                self.components[name] = comps
-            self.buffers[name][i].copy_(value)
+        for buffer, (value, _) in zip(self.buffers, blocks):
+            buffer[i].copy_(value)
         self.count += 1
 
     def result(self, **kwargs) -> SimResult:
         """A :class:`SimResult` of what was recorded so far."""
         n = self.count
-        return SimResult(time=self.time[:n].clone(), signals={k: v[:n] for k, v in self.buffers.items()},
-                         components=dict(self.components), **kwargs)
+        signals, components = {}, {}
+        for buffer, layout in zip(self.buffers, self.layouts):
+            for name, (start, stop) in columns_of(layout).items():
+                signals[name], components[name] = buffer[:n, :, start:stop], layout[name]
+        return SimResult(time=self.time[:n].clone(), signals=signals, components=components, **kwargs)
+
+
+def columns_of(layout: Layout) -> dict[str, tuple[int, int]]:
+    """Each signal's columns (start, stop) in a block of ``layout``."""
+    out, start = {}, 0
+    for name, comps in layout.items():
+        out[name] = (start, start + len(comps))
+        start += len(comps)
+    return out
+
+
+def split(block: Tensor, layout: Layout) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
+    """The signals of ``block`` [N, n]: name -> (view [N, k], component names)."""
+    return {name: (block[:, a:b], layout[name]) for name, (a, b) in columns_of(layout).items()}

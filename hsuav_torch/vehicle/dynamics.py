@@ -460,10 +460,15 @@ class WingedCone:
         self.count_exits(self.outside_fit_range(named(VehicleState, x), named(ControlInput, u)), warn)
 
     def count_exits(self, outside: Tensor, warn: bool = True) -> None:
-        """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; warn the
-        first time any environment has left the fits' range (a host sync)."""
+        """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; with
+        ``warn``, :meth:`warn_exits`."""
         self.validity_exits += outside
-        if warn and not self._warned and bool(self.validity_exits.any()):
+        if warn:
+            self.warn_exits()
+
+    def warn_exits(self) -> None:
+        """Warn the first time any environment has left the fits' range (:attr:`validity_exits`; a host sync)."""
+        if not self._warned and bool(self.validity_exits.any()):
             self._warned = True
             envs = torch.nonzero(self.validity_exits).flatten()[:8].tolist()
             warnings.warn(f"WingedCone: state left the validity range of the aerodynamic fits "
