@@ -15,8 +15,9 @@ temporary directory) and the NumPy per-environment loop measured before and afte
 
 With ``--sweeps``, each with a cold cache of its own: the README's approximator comparison in the form of the
 performance issue (4 approximators x 2 seeds x 32 environments x 20 s, moderate uncertainty, a Hydra multirun on
-``local_parallel``), the README's 6-point gain grid (32 environments x 20 s in one batched run), and a second grid
-job with other gains (warm: the same structure).
+``local_parallel``), the README's 6-point gain grid (32 environments x 20 s in one batched run, figures and TensorBoard
+per point), a second grid job with other gains (warm: the same structure), and the grid again without its logging
+(``logger=none``, cold).
 
 Prints wall times (the whole process; the simulation with its compile or load, from metrics.json; the time from the
 process's start to its first compiled period, from the log line the run writes then) and writes JSON.
@@ -57,6 +58,8 @@ SWEEPS = (
      (*GRID, "+grid.controller.k2=[8,11,14]", "+grid.approximator.loop3.gamma_w=[3,10]")),
     ("second grid job, other gains (loaded)", "warm",
      (*GRID, "+grid.controller.k2=[9,12,15]", "+grid.approximator.loop3.gamma_w=[4,12]")),
+    ("6-point gain grid, metrics only (logger=none), cold", "cold",
+     (*GRID, "+grid.controller.k2=[8,11,14]", "+grid.approximator.loop3.gamma_w=[3,10]", "logger=none")),
 )
 FIRST_PERIOD = re.compile(r"controller period (compiled|loaded|reused) in")
 

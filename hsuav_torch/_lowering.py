@@ -66,8 +66,9 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper":
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch (docs/performance.md, session 12: 52-60 s at B = 1 and B = 32, 108-116 s at B = 4096).
-COLD_COMPILE_S = {"small": 60.0, "large": 110.0}
+# large batch, inside a run (docs/performance.md, session 12: 68-80 s at B = 1 to 192; sessions 8, 10: 108-116 s at
+# B = 4096).
+COLD_COMPILE_S = {"small": 75.0, "large": 110.0}
 
 
 def _options(batch_size: int) -> dict:
@@ -132,7 +133,7 @@ class PrecompiledStep:
             return fn, "reused", path
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         with FileLock(str(path) + ".lock"):
-            fn = _load(path)
+            fn = _load(path, self.options)
             if fn is not None and fn.guard_check(self.step, *args):
                 how = "loaded"
             else:
@@ -166,13 +167,17 @@ def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:
             for e in entries]
 
 
-def _load(path: Path) -> Any:
-    """The step saved in ``path``, or None if there is none or it cannot be read (then it is compiled again)."""
+def _load(path: Path, options: Mapping[str, Any]) -> Any:
+    """The step saved in ``path``, or None if there is none or it cannot be read (then it is compiled again).
+    ``options``: inductor's options it was compiled with, in force while it loads: the C++ code is built (or found
+    in inductor's cache) then, with the compiler flags they decide (without them a scalar-only step was rebuilt with
+    the machine's vector flags, 14-18 s at B = 1, at its first load in every new cache)."""
     if not path.exists():
         return None
     try:
         # torch 2.13 re-installs a guard while unpickling an import's source, which needs a tracing context.
-        with open(path, "rb") as f, torch._guards.tracing(torch._guards.TracingContext(None)):
+        with open(path, "rb") as f, torch._guards.tracing(torch._guards.TracingContext(None)), \
+                torch._inductor.config.patch(dict(options)):
             return torch.compiler.load_compiled_function(f, f_globals=_call_step.__globals__)
     except Exception as err:  # a file from another torch, or cut short: compile anew
         log.warning("cannot load the compiled step %s (%s: %s): compiling it again", path, type(err).__name__, err)

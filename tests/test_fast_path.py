@@ -71,6 +71,28 @@ def test_compiled_path_equals_eager_path(tmp_path, monkeypatch) -> None:
                                rtol=1e-8, atol=1e-14)
 
 
+def test_a_compiled_step_loads_under_the_options_it_was_compiled_with(tmp_path, monkeypatch) -> None:
+    """Loading builds (or finds in inductor's cache) the step's C++ with the compiler flags its options decide: a
+    scalar-only step loaded under the defaults was built again with the vector flags (13-18 s at every first load)."""
+    from torch._inductor import config as inductor_config
+
+    from hsuav_torch import _lowering
+
+    seen = {}
+
+    def load(f, f_globals):
+        seen["vec_isa_ok"], seen["threads"] = inductor_config.cpp.vec_isa_ok, inductor_config.cpp.threads
+        return "step"
+
+    monkeypatch.setattr(torch.compiler, "load_compiled_function", load)
+    path = tmp_path / "step.pt2"
+    path.write_bytes(b"")
+    before = inductor_config.cpp.vec_isa_ok
+    assert _lowering._load(path, _lowering.SMALL_BATCH_OPTIONS) == "step"
+    assert seen == {"vec_isa_ok": False, "threads": 1}
+    assert inductor_config.cpp.vec_isa_ok == before  # the options hold while it loads only
+
+
 def test_structure_key_ignores_values_and_follows_structure() -> None:
     """The name of a compiled period's file: the same for other seeds, gains, uncertainty ranges and grid points
     (values the graph reads from tensors), another for another approximator, batch size or controller limit."""
@@ -419,7 +441,7 @@ def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> 
     from hsuav_torch.experiment.simulation import AUTO_DECIDE_AT, _fast_path_pays
 
     class Fast:
-        cold_compile_s = 60.0
+        cold_compile_s = 75.0
 
         def __init__(self, on_disk: bool) -> None:
             self.stored = on_disk
