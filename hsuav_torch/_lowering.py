@@ -71,11 +71,6 @@ SMALL_BATCH = 256
 COLD_COMPILE_S = {"small": 75.0, "large": 110.0}
 
 
-def _options(batch_size: int) -> dict:
-    """Inductor's options for a step over ``batch_size`` environments."""
-    return dict(SMALL_BATCH_OPTIONS if batch_size < SMALL_BATCH else INDUCTOR_OPTIONS)
-
-
 class PrecompiledStep:
     """``step`` (a callable object whose state is its attributes: a controller period) compiled ahead of time on its
     first call, kept on disk and reused by every later run of the same structure, in this process and in others.
@@ -100,8 +95,9 @@ class PrecompiledStep:
     _IN_PROCESS: dict[str, Any] = {}
 
     def __init__(self, step: Callable, batch_size: int, cache_dir: str | os.PathLike | None = None) -> None:
-        self.step, self.options = step, _options(batch_size)
-        self.cold_compile_s = COLD_COMPILE_S["small" if batch_size < SMALL_BATCH else "large"]
+        small = batch_size < SMALL_BATCH  # inductor's options, and what a compile with them costs
+        self.step, self.options = step, dict(SMALL_BATCH_OPTIONS if small else INDUCTOR_OPTIONS)
+        self.cold_compile_s = COLD_COMPILE_S["small" if small else "large"]
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.info: dict[str, Any] = {}
         self._fn: Any = None

@@ -254,7 +254,7 @@ class ControllerPeriod:
         columns as :attr:`layout` orders them."""
         named_ = {"x": stacked(out["x"]), "u": stacked(out["u_meas"]), "u_cmd": stacked(out["u_cmd"])}
         for loop, a in self.ctrl.approx.items():
-            if a._gains():
+            if f"weight_norm_{loop}" in self.layout:
                 named_[f"weight_norm_{loop}"] = torch.stack(list(a.weight_norms().values()), -1)
         tel, cmd = out["tel"], out["cmd"]
         parts = [named_[k] if k in named_ else cmd[k] if k in cmd else tel[k] for k in self.layout]
@@ -292,7 +292,7 @@ class ControllerPeriod:
         new = div & ~self.metrics.diverged
         frozen = div | self.metrics.diverged
         s_next = pytree.tree_map(lambda held, moved: torch.where(frozen, held, moved), s, s_next)
-        self.plant.vehicle.validity_exits += exits
+        self.plant.vehicle.count_exits(exits, warn=False)  # the run warns on the host, from alarm
         kept = out if self.outputs == "telemetry" else {"u_meas": out["u_meas"]}
         if self.outputs == "sample":
             kept["sample"] = self.sample(out)
