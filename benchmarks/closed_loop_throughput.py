@@ -67,16 +67,15 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     cfg = as_experiment_config(cfg)
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
     run = PrecompiledStep(period, batch) if compiled else period
     row = table[0]
     with torch.no_grad() if compiled else torch.inference_mode():
-        out = period(s, period.u_trim, row)  # the first period runs eagerly (it starts the filters), as in simulate
 
         def loop(n: int) -> None:
-            nonlocal out
+            nonlocal carry
             for _ in range(n):
-                out = run(out["s"], out["u_meas"], row)
+                carry, out = run(carry, row)
                 bool(out["alarm"])  # simulate's per-period host check
 
         t0 = time.perf_counter()
@@ -103,15 +102,15 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
 
         split = {}
         if not compiled:
-            s = out["s"]
-            c = period.control(s, out["u_meas"], row)
+            c = period.control(carry, row)
             x, u, cmd = c["x"], c["u_meas"], c["cmd"]
-            split["plant"] = timed(lambda: plant.step(s, c["u_cmd"], cfg.sim.dt, warn=False))
-            split["controller"] = timed(lambda: ctrl.step(x, u, cmd, cfg.controller.dt))
+            split["plant"] = timed(lambda: plant.step(carry.s, c["u_cmd"], cfg.sim.dt, warn=False))
+            split["controller"] = timed(lambda: ctrl.step(carry.controller, x, u, cmd))
             X = torch.zeros(batch, 3, dtype=dt_, device=device)
             z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)
             split["adaptation (in controller)"] = timed(
-                lambda: [ctrl.approx[k].adapt(X, z, cfg.controller.dt) for k in ("loop2", "loop3")])
+                lambda: [ctrl.approx[k].law(carry.controller.weights[k], X, z, cfg.controller.dt)
+                         for k in ("loop2", "loop3")])
             rec = SignalRecorder(4 * steps + 16)
             split["logging one sample"] = timed(lambda: rec.record(0.0, (period.sample(c), period.layout)))
     per_step = total / steps

@@ -72,17 +72,23 @@ COLD_COMPILE_S = {"small": 75.0, "large": 110.0}
 
 
 class PrecompiledStep:
-    """``step`` (a callable object whose state is its attributes: a controller period) compiled ahead of time on its
-    first call, kept on disk and reused by every later run of the same structure, in this process and in others.
+    """``step``, a pure function ``step(carry, *args) -> (carry, out)`` of a pytree of tensors ``carry`` (a controller
+    period: :class:`~hsuav_torch.sim.closed_loop.ControllerPeriod`, a callable object whose other state, its
+    parameters, is its attributes), compiled ahead of time on its first call, kept on disk and reused by every later
+    run of the same structure, in this process and in others.
 
     The whole step is traced once into one graph (``torch.compile(fullgraph=True).aot_compile``) and saved with
-    its guards in ``<cache>/<key>.pt2``. The key digests what decides the graph: the step's structure (every
+    its guards in ``<cache>/<key>.pt2``; it returns the next carry as new tensors, in the layout (strides) the carry
+    it was given had, so the guards of the next call hold (a carry made by
+    :func:`~hsuav_torch.sim.closed_loop.own` starts so). Writing the next carry into the given one in place instead
+    made the period slower (0.34 against 0.20 ms at B = 1) and its compile longer (93 against 59 s), session 13.
+    The key digests what decides the graph: the step's structure (every
     attribute reached from it and from the call's arguments, with the layout of each tensor but not its values, and
     every Python number and string by value), the source of the package and of every other module that defines a
     class or function found there (a user's approximator), the batch size, inductor's options, torch's version, the
     number of threads and the CPU's capability (its vector instructions). Values held in tensors (parameters,
     uncertainty draws, weights, states) are not part of it: another seed, gain or parameter grid loads the same file,
-    in ~3 s instead of the ~1-2 min of a compile, and starts simulating without tracing anything. A loaded step is
+    in ~1-3 s instead of the ~1-2 min of a compile, and starts simulating without tracing anything. A loaded step is
     used only if its guards (the layout of every tensor it reads, the Python values it was traced with) hold for the
     run; else it is compiled again. Every call checks the guards and raises rather than run a stale graph.
     Concurrent sweep jobs that need the same file compile it once (a file lock); the others wait and load it.

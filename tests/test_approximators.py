@@ -27,7 +27,7 @@ def test_rbf_one_step_by_hand() -> None:
     assert net(torch.tensor([[X]], dtype=torch.float64)).item() == pytest.approx(out_before, rel=1e-14)
     net.adapt(torch.tensor([[X]], dtype=torch.float64), torch.tensor([[z]], dtype=torch.float64), DT)
     assert net.W[0, :, 0].tolist() == pytest.approx(want, rel=1e-14)
-    assert net.robust(torch.tensor([[X]], dtype=torch.float64), torch.tensor([[z]], dtype=torch.float64)).item() \
+    assert net.robust(net.adapted(), torch.tensor([[X]], dtype=torch.float64), torch.tensor([[z]], dtype=torch.float64)).item() \
         == pytest.approx(z * 0.5 / 1.0)
 
 
@@ -46,7 +46,7 @@ def test_adaptive_bias_one_step_by_hand(modification: str) -> None:
     net.adapt(X, z, DT)
     assert net.W[:, 0, :].tolist()[0] == pytest.approx(want[0], rel=1e-14)
     assert net.W[:, 0, :].tolist()[1] == pytest.approx(want[1], rel=1e-14)
-    torch.testing.assert_close(net.robust(X, z), z * 2.0 / 1.5)
+    torch.testing.assert_close(net.robust(net.adapted(), X, z), z * 2.0 / 1.5)
 
 
 def test_mlp_one_step_by_hand() -> None:
@@ -66,7 +66,7 @@ def test_mlp_one_step_by_hand() -> None:
     # v = z (|Xb|^2 |S'W|_F^2 + |S' V^T Xb|^2 + c0) / eta
     robust = z * ((xb[0] ** 2 + xb[1] ** 2) * sum((dS[j] * W[j]) ** 2 for j in range(2))
                   + sum((dS[j] * a[j]) ** 2 for j in range(2)) + 2.0) / 1.5
-    assert net.robust(Xt, zt).item() == pytest.approx(robust, rel=1e-13)
+    assert net.robust(net.adapted(), Xt, zt).item() == pytest.approx(robust, rel=1e-13)
     W1 = [W[j] + DT * GW * ((S[j] - dS[j] * a[j]) * z - SW * W[j]) for j in range(2)]
     V1 = [[V[i][j] + DT * GV * (xb[i] * dS[j] * W[j] * z - SV * V[i][j]) for j in range(2)] for i in range(2)]
     net.adapt(Xt, zt, DT)
@@ -93,7 +93,7 @@ def test_fully_tuned_rbf_one_step_by_hand() -> None:
     Xt, zt = torch.tensor([[X]], dtype=torch.float64), torch.tensor([[z]], dtype=torch.float64)
     robust = z * (sum((W[i] * dSc[i]) ** 2 for i in range(2)) + sum((W[i] * dSw[i]) ** 2 for i in range(2))
                   + sum(v ** 2 for v in lin) + 0.5) / 2.0
-    assert net.robust(Xt, zt).item() == pytest.approx(robust, rel=1e-13)
+    assert net.robust(net.adapted(), Xt, zt).item() == pytest.approx(robust, rel=1e-13)
     W1 = [W[i] + DT * GW * ((S[i] - lin[i]) * z - SW * W[i]) for i in range(2)]
     C1 = [C[i] + DT * gc * (a[i] * dSc[i] - sc * (C[i] - (-1.0, 1.0)[i])) for i in range(2)]
     Wd1 = [Wd[i] + DT * gs * (a[i] * dSw[i] - ss * (Wd[i] - 0.9)) for i in range(2)]
@@ -190,7 +190,7 @@ def test_normalised_adaptation_divides_by_basis_norm() -> None:
 def test_zero_is_inert() -> None:
     net = Zero(3, 3, 2)
     X, z = torch.randn(2, 3), torch.randn(2, 3)
-    assert torch.equal(net(X), torch.zeros(2, 3)) and torch.equal(net.robust(X, z), torch.zeros(2, 3))
+    assert torch.equal(net(X), torch.zeros(2, 3)) and torch.equal(net.robust(net.adapted(), X, z), torch.zeros(2, 3))
     net.adapt(X, z, DT)
     assert net.weight_norms() == {}
 
@@ -209,7 +209,8 @@ def test_bad_options_name_the_key() -> None:
 @pytest.mark.parametrize("kind", sorted(APPROXIMATORS))
 def test_law_is_pure_and_is_what_adapt_applies(kind: str) -> None:
     """law(weights, X, z, dt) changes neither its inputs nor the buffers; adapt leaves the buffers equal to what it
-    returned, with their storage kept; functional_call evaluates N at the returned weights as the adapted net does."""
+    returned, with their storage kept; output, robust and functional_call evaluate N and v at the returned weights as
+    the adapted net does; load_adapted writes weights into the buffers."""
     g = torch.Generator().manual_seed(3)
     X, z = torch.randn(4, 3, generator=g, dtype=torch.float64), torch.randn(4, 3, generator=g, dtype=torch.float64)
     net = get_approximator(kind)(3, 3, 4)
@@ -221,9 +222,14 @@ def test_law_is_pure_and_is_what_adapt_applies(kind: str) -> None:
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())  # pure
     assert set(new) == set(net._gains()) and all(new[k].shape == weights[k].shape for k in new)
     N_new = torch.func.functional_call(net, new, (X,))
+    torch.testing.assert_close(net.output(new, X), N_new, rtol=0, atol=0)
+    v_new = net.robust(new, X, z)
     storage = {k: v.data_ptr() for k, v in net.adapted().items()}
     net.adapt(X, z, DT, torch.tensor([True, True, False, True]))
     for k, v in net.adapted().items():
         assert torch.equal(v, new[k]) and v.data_ptr() == storage[k], k
         assert torch.equal(v[2], before[k][2]), k  # inactive environment kept
     torch.testing.assert_close(net(X), N_new, rtol=0, atol=0)
+    torch.testing.assert_close(net.robust(net.adapted(), X, z), v_new, rtol=0, atol=0)
+    net.load_adapted(weights)
+    assert all(torch.equal(v, weights[k]) for k, v in net.adapted().items())

@@ -72,25 +72,27 @@ def test_throttle_inverse() -> None:
 
 
 def test_first_order_filter_is_exact() -> None:
-    f = FirstOrderFilter(0.05)
+    f = FirstOrderFilter(0.05, 0.002)
     u = torch.ones(1, 1, dtype=torch.float64)
-    x0, xdot0 = f.output(torch.zeros(1, 1, dtype=torch.float64))
-    assert x0.item() == 0.0 and xdot0.item() == 0.0
+    x = torch.zeros(1, 1, dtype=torch.float64)
+    assert f.rate(x, x).item() == 0.0
     for _ in range(25):
-        f.advance(u, 0.002)
-    assert f.x.item() == pytest.approx(1 - math.exp(-0.05 / 0.05), rel=1e-12)
-    assert f.output(u)[1].item() == pytest.approx(math.exp(-1.0) / 0.05, rel=1e-12)
+        x = f.step(x, u)
+    assert x.item() == pytest.approx(1 - math.exp(-0.05 / 0.05), rel=1e-12)
+    assert f.rate(x, u).item() == pytest.approx(math.exp(-1.0) / 0.05, rel=1e-12)
+    cols = f.step((torch.zeros(2, dtype=torch.float64),) * 2, (torch.ones(2, dtype=torch.float64),) * 2)
+    assert isinstance(cols, tuple) and cols[0][0].item() == pytest.approx(-math.expm1(-0.04), rel=1e-14)
 
 
 def test_prefilter_critically_damped_step() -> None:
     w = 2.0
-    p = SecondOrderPrefilter(w, 1.0)
-    p.reset(torch.zeros(1, 2, dtype=torch.float64))
+    p = SecondOrderPrefilter(w, 1.0, 0.002)
+    x = v = torch.zeros(1, 2, dtype=torch.float64)
     c = torch.tensor([[1.0, -2.0]], dtype=torch.float64)
     for _ in range(500):  # 1 s
-        p.advance(c, 0.002)
+        x, v = p.step(x, v, c)
     t = 1.0
     step = 1 - (1 + w * t) * math.exp(-w * t)
     rate = w * w * t * math.exp(-w * t)
-    torch.testing.assert_close(p.x, c * step, rtol=1e-12, atol=0)
-    torch.testing.assert_close(p.v, c * rate, rtol=1e-12, atol=0)
+    torch.testing.assert_close(x, c * step, rtol=1e-12, atol=0)
+    torch.testing.assert_close(v, c * rate, rtol=1e-12, atol=0)

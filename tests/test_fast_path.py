@@ -245,7 +245,7 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
         net = MLP(4, 3, B, hidden=5, activation=activation, modification=modification, normalize=normalize, seed=2)
         net.W.copy_(0.3 * torch.randn(net.W.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))
         w0 = net.W.clone()
-        n, r = net(X), net.robust(X, z)
+        n, r = net(X), net.robust(net.adapted(), X, z)
         net.adapt(X, z, 0.002, active)
         results.append((n, r, net.W.clone(), net.V.clone()))
     for eager, written in zip(*results):
@@ -255,8 +255,9 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
 
 
 def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path) -> None:
-    """Compiled at SMALL_BATCH environments (batch-last weights), N + robust term and the laws leave the same
-    weights as the eager laws, period after period, updated in place in their batch-last storage (float64)."""
+    """Compiled at SMALL_BATCH environments (batch-last weights), N + robust term and the laws (a step carrying the
+    weights) give the same weights as the eager laws, period after period, returned in the batch-last layout of the
+    weights they were given (float64)."""
     from hsuav_torch.approximators import MLP
     from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
 
@@ -264,22 +265,23 @@ def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path) -> None:
     eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
     active = torch.rand(B, generator=g) > 0.3
 
-    def period(net: MLP, X: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        out = net(X) + net.robust(X, z)
-        net.adapt(X, z, 0.002, active)
-        return out
+    def period(net: MLP, weights: dict, X: torch.Tensor, z: torch.Tensor) -> tuple[dict, torch.Tensor]:
+        out = net.output(weights, X) + net.robust(weights, X, z)
+        return net.law(weights, X, z, 0.002, active), out
 
     compiled = PrecompiledStep(functools.partial(period, fast), B, cache_dir=tmp_path)
-    storage = fast.W.untyped_storage().data_ptr(), fast.V.untyped_storage().data_ptr()
+    carry, weights = fast.adapted(), eager.adapted()
     with torch.no_grad():
         for _ in range(3):
             X = torch.randn(B, 4, dtype=torch.float64, generator=g)
             z = torch.randn(B, 3, dtype=torch.float64, generator=g)
-            torch.testing.assert_close(compiled(X, z), period(eager, X, z), rtol=1e-12, atol=1e-14)
-            torch.testing.assert_close(fast.W, eager.W, rtol=1e-12, atol=1e-14)
-            torch.testing.assert_close(fast.V, eager.V, rtol=1e-12, atol=1e-14)
-    assert eager.W.abs().amax() > 0 and fast.W.permute(1, 2, 0).is_contiguous()
-    assert (fast.W.untyped_storage().data_ptr(), fast.V.untyped_storage().data_ptr()) == storage
+            carry, out = compiled(carry, X, z)
+            weights, expected = period(eager, weights, X, z)
+            torch.testing.assert_close(out, expected, rtol=1e-12, atol=1e-14)
+            for name in ("W", "V"):
+                torch.testing.assert_close(carry[name], weights[name], rtol=1e-12, atol=1e-14)
+                assert carry[name].permute(1, 2, 0).is_contiguous(), name  # B innermost, as given
+    assert weights["W"].abs().amax() > 0
 
 
 def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
@@ -333,16 +335,16 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
         x0 = tr.x.expand(8, 12).contiguous() + 1e-3 * torch.randn(8, 12, dtype=torch.float64,
                                                                    generator=torch.Generator().manual_seed(2))
         u0 = tr.u.expand(8, 4).contiguous()
-        ctrl.reset(x0, u0)
+        state = ctrl.initial_state(x0, u0)
         names, table = command_table(scenario, tr, [3.0], x0)
         cmd = commands_from_row(names, table[0], scenario.mode, 8)
         with torch.no_grad():
             s = plant.initial_state(x0, u0)
             for _ in range(3):
                 x, u = plant.split(s)
-                uc, tel = ctrl.step(x, u, cmd, cfg.controller.dt)
+                state, uc, tel = ctrl.step(state, x, u, cmd)
                 s, outside = plant.advance(s, uc, cfg.sim.dt)
-        outs.append((s, uc, tel["N3"], ctrl.approx["loop3"].W.clone(), ctrl.approx["loop3"].V.clone()))
+        outs.append((s, uc, tel["N3"], state.weights["loop3"]["W"], state.weights["loop3"]["V"]))
     for eager, written in zip(*outs):
         torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)
 
@@ -393,10 +395,10 @@ def test_compile_time_branches_live_in_the_lowering_module() -> None:
 
 @pytest.mark.parametrize("batch", [1, 3])
 def test_period_inputs_and_outputs_keep_one_layout(batch: int) -> None:
-    """Every [B] component a period reads (initial state, trim deflections) and feeds back (next state, measured
-    deflections) is a fresh tensor with unit stride, in the eager period as in the compiled one: the compiled
-    period's tensor guards check strides, and a column view (stride = its row's length, also at B = 1 where it
-    counts as contiguous) would make the steady stance refuse the second compiled period."""
+    """Every [B] component of the carry a period starts from (plant, controller, metrics) and of the one it returns is
+    a tensor [B] with unit stride, and no two of the initial carry's share storage: the compiled period's tensor
+    guards check strides (a column view, stride = its row's length, also at B = 1 where it counts as contiguous, would
+    make the second compiled period refuse to run), and it writes its next carry into the one it is given."""
     from torch.utils import _pytree as pytree
 
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
@@ -405,12 +407,49 @@ def test_period_inputs_and_outputs_keep_one_layout(batch: int) -> None:
     cfg.sim.batch_size, cfg.sim.log_dt = batch, 0.0
     cfg = as_experiment_config(cfg)
     _, plant, ctrl, scenario, tr = build(cfg)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, 2, outputs="state")
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 2, outputs="state")
     with torch.inference_mode():
-        out = period(s, period.u_trim, table[0])
-    for leaves in (s, period.u_trim, out["s"], out["u_meas"]):
+        nxt, _ = period(carry, table[0])
+    storages = {t.untyped_storage().data_ptr() for t in pytree.tree_leaves(carry)}
+    assert len(storages) == len(pytree.tree_leaves(carry))
+    for leaves in (carry.s, carry.u_prev, carry.controller[:-2], carry.metrics, carry.exits, period.u_trim, nxt.s,
+                   nxt.u_prev, nxt.controller[:-2], nxt.metrics):
         for t in pytree.tree_leaves(leaves):
             assert t.shape == (batch,) and t.stride() == (1,)
+
+
+@pytest.mark.parametrize("scenario", ["manoeuvre", "paper"])
+def test_the_period_is_a_pure_function_of_its_carry(scenario: str) -> None:
+    """period(carry, row) -> (carry, out) changes neither the carry it is given nor any module's buffers (the
+    approximators' weights adapt in the carry it returns), and the same carry gives the same next carry: what lets
+    it be compiled from the outside, from the first period on, and differentiated or linearised as a map."""
+    from torch.utils import _pytree as pytree
+
+    from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
+
+    cfg = ExperimentConfig()
+    cfg.sim.batch_size, cfg.scenario.name = 3, scenario
+    cfg.uncertainty.ranges = {"aero": 0.2}
+    cfg = as_experiment_config(cfg)
+    _, plant, ctrl, scen, tr = build(cfg)
+    period, carry, table = controller_period(cfg, plant, ctrl, scen, tr, 3)
+    with torch.inference_mode():
+        carry, _ = period(carry, table[0])  # past the first period: the filters hold a state
+        before = pytree.tree_map(torch.clone, carry)
+        buffers = {k: v.clone() for k, v in ctrl.state_dict().items()}
+        first, out = period(carry, table[1])
+        second, _ = period(carry, table[1])
+    same = functools.partial(torch.testing.assert_close, rtol=0, atol=0, equal_nan=True)
+    for a, b in zip(pytree.tree_leaves(carry), pytree.tree_leaves(before)):
+        same(a, b)  # the carry given is left as it was
+    for k, v in ctrl.state_dict().items():
+        same(v, buffers[k], msg=k)
+    for a, b in zip(pytree.tree_leaves(first), pytree.tree_leaves(second)):
+        same(a, b)
+    moved = [not torch.equal(first.controller.weights[loop][k], w) for loop in ("loop2", "loop3")
+             for k, w in carry.controller.weights[loop].items()]
+    assert moved and all(moved)  # every adapted tensor of steps 2 and 3 adapted, in the returned carry only
+    assert not torch.equal(first.s.vehicle.q, carry.s.vehicle.q) and torch.equal(out["x"].q, carry.s.vehicle.q)
 
 
 def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) -> None:
@@ -436,7 +475,7 @@ def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) 
 
 
 def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> None:
-    """sim.compile=auto: compiled from period 1 when a compiled period of the structure exists; else eager until
+    """sim.compile=auto: compiled from period 0 when a compiled period of the structure exists; else eager until
     AUTO_DECIDE_AT, then compiled only if the rest of the run would take longer eagerly than a compile."""
     from hsuav_torch.experiment.simulation import AUTO_DECIDE_AT, _fast_path_pays
 
@@ -451,11 +490,11 @@ def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> 
 
     n = 100_000
     slow = 2 * Fast.cold_compile_s / n  # s per eager period: the run would take twice a compile
-    assert _fast_path_pays("auto", Fast(True), (), 1, n, 0.0)
-    assert not _fast_path_pays("auto", Fast(False), (), 1, n, slow)
+    assert _fast_path_pays("auto", Fast(True), (), 0, n, 0.0)
+    assert not _fast_path_pays("auto", Fast(False), (), 0, n, slow)
     assert _fast_path_pays("auto", Fast(False), (), AUTO_DECIDE_AT, n, slow)
     assert not _fast_path_pays("auto", Fast(False), (), AUTO_DECIDE_AT, n, slow / 4)
-    assert _fast_path_pays("always", Fast(False), (), 1, n, 0.0)
+    assert _fast_path_pays("always", Fast(False), (), 0, n, 0.0)
 
 
 @pytest.mark.parametrize("value, mode", [("auto", "auto"), (True, "always"), ("True", "always"), ("false", "never"),

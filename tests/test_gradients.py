@@ -66,11 +66,12 @@ def test_rollout_is_the_simulation() -> None:
     plain = ev["result"]
     seen: dict[str, list] = {"x": [], "W3": [], "V2": []}
 
-    def on_period(k, out, ctrl) -> None:
+    def on_period(k, out, carry) -> None:
         if k % 5 == 0:
+            weights = carry.controller.weights
             seen["x"].append(torch.stack(tuple(out["x"]), -1).detach().clone())
-            seen["W3"].append(ctrl.approx["loop3"].W[:1].detach().flatten(1).clone())
-            seen["V2"].append(ctrl.approx["loop2"].V[:1].detach().flatten(1).clone())
+            seen["W3"].append(weights["loop3"]["W"][:1].detach().flatten(1).clone())
+            seen["V2"].append(weights["loop2"]["V"][:1].detach().flatten(1).clone())
 
     r = closed_loop_gradient(cfg, {"controller.k2": 11.0, "approximator.loop3.gamma_w": 10.0}, horizon_s=horizon,
                              on_period=on_period)

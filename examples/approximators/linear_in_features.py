@@ -6,9 +6,10 @@ Select it for any loop without editing hsuav_torch, with this directory on the P
         approximator.loop3._target_=linear_in_features.LinearInFeatures
 
 The contract (hsuav_torch.approximators.base.Approximator): per-environment weights as buffers with a leading
-batch dimension, ``forward(X) -> N``, ``law(weights, X, z, dt, active) -> new weights`` (the adaptive law, pure:
-the base class's ``adapt`` applies it to the buffers in place), ``robust(X, z) -> v``, and ``_gains()`` naming the adapted buffers with their gains (what the logs and the Lyapunov
-value read). The constructor takes (n_in, n_out, batch_size) and any config key of the loop it names in its
+batch dimension and three pure functions of the adapted weights (name -> tensor): ``output(weights, X) -> N``,
+``robust(weights, X, z) -> v`` and ``law(weights, X, z, dt, active) -> new weights`` (the adaptive law; the closed
+loop carries the weights and passes them in and out), and ``_gains()`` naming the adapted buffers with their gains
+(what the logs and the Lyapunov value read). The constructor takes (n_in, n_out, batch_size) and any config key of the loop it names in its
 signature (gamma_w, sigma_w, eta, c0, ..., and keys of its own through ``approximator.<loop>.params``).
 """
 
@@ -45,8 +46,8 @@ class LinearInFeatures(Approximator):
         """S(X) = [X; 1] [B, n_in + 1] (or X without the bias entry)."""
         return torch.cat((X, torch.ones_like(X[:, :1])), -1) if self.bias else X
 
-    def forward(self, X: Tensor) -> Tensor:
-        return (self.regressor(X).unsqueeze(-1) * self.W).sum(1)
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
+        return (self.regressor(X).unsqueeze(-1) * weights["W"]).sum(1)
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
@@ -54,7 +55,7 @@ class LinearInFeatures(Approximator):
         k = self._rate_scale(S, dt, self.gamma_w, active)
         return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
         return z * self._robust_gain()

@@ -61,7 +61,7 @@ from torch import Tensor, nn
 
 from .. import _checks
 from ..approximators import Approximator, Zero
-from ..control.dsc import LOOP_OUTPUTS, DynamicSurfaceController
+from ..control.dsc import LOOP_OUTPUTS, ControllerState, DynamicSurfaceController
 from ..errors import ArgumentError, ConfigError, LinearizationError, TrimError
 from ..experiment.config import ExperimentConfig
 from ..experiment.instantiate import build_scenario
@@ -93,45 +93,37 @@ NEUTRAL_TOL = 2e-7
 
 
 def _controller_parts(ctrl: DynamicSurfaceController) -> list[tuple[str, tuple[str, ...]]]:
-    """(attribute path, component names) of every controller state, in the order of the state vector."""
+    """(field of ControllerState, component names) of every controller state, in the order of the state vector."""
     ch = ("gamma", "chi") if ctrl.flight_path else ("alpha", "beta", "mu")
-    parts = [("prefilter.x", tuple(f"ref_{c}" for c in ch)), ("prefilter.v", tuple(f"ref_rate_{c}" for c in ch))]
+    parts = [("ref", tuple(f"ref_{c}" for c in ch)), ("ref_rate", tuple(f"ref_rate_{c}" for c in ch))]
     if ctrl.flight_path:
-        parts.append(("filter2.x", ("x2d_alpha", "x2d_beta", "x2d_mu")))
-    parts += [("filter3.x", ("x3d_p", "x3d_q", "x3d_r")),
-              ("delta_bar.x", ("delta_bar_e", "delta_bar_a", "delta_bar_r", "delta_bar_throttle")),
+        parts.append(("x2d", ("x2d_alpha", "x2d_beta", "x2d_mu")))
+    parts += [("x3d", ("x3d_p", "x3d_q", "x3d_r")),
+              ("delta_bar", ("delta_bar_e", "delta_bar_a", "delta_bar_r", "delta_bar_throttle")),
               ("v_int", ("v_int",))]
     if ctrl.flight_path:
         parts += [("alpha_d", ("alpha_d",)), ("mu_d", ("mu_d",))]
     return parts
 
 
-def _get(obj: Any, path: str) -> Any:
-    for p in path.split("."):
-        obj = getattr(obj, p)
-    return obj
-
-
-def _read_controller(ctrl: DynamicSurfaceController) -> list[Tensor]:
+def _read_controller(ctrl: DynamicSurfaceController, state: ControllerState) -> list[Tensor]:
     """The controller's states as columns [B], in :func:`_controller_parts` order."""
     out: list[Tensor] = []
-    for path, names in _controller_parts(ctrl):
-        v = _get(ctrl, path)
+    for part, names in _controller_parts(ctrl):
+        v = getattr(state, part)
         out += [v] if len(names) == 1 else list(v)
     return out
 
 
-def _write_controller(ctrl: DynamicSurfaceController, cols: Sequence[Tensor]) -> None:
-    """Set the controller's states from columns [B] (assignments only: nothing is modified in place)."""
-    i = 0
-    for path, names in _controller_parts(ctrl):
-        *head, last = path.split(".")
-        owner = _get(ctrl, ".".join(head)) if head else ctrl
-        part = cols[i:i + len(names)]
+def _write_controller(ctrl: DynamicSurfaceController, state: ControllerState, cols: Sequence[Tensor]
+                      ) -> ControllerState:
+    """``state`` with the controller's states set from columns [B] (in :func:`_controller_parts` order)."""
+    i, values = 0, {}
+    for part, names in _controller_parts(ctrl):
+        c = cols[i:i + len(names)]
         i += len(names)
-        value = part[0] if len(names) == 1 else ControlInput(*part) if last == "x" and head == ["delta_bar"] \
-            else tuple(part)
-        setattr(owner, last, value)
+        values[part] = c[0] if len(names) == 1 else ControlInput(*c) if part == "delta_bar" else tuple(c)
+    return state._replace(**values)
 
 
 @dataclass(frozen=True)
@@ -388,11 +380,11 @@ def linearize_closed_loop(cfg: ExperimentConfig | Any = None, *, weights: str | 
     x0 = tr.x.double().expand(B, 12).clone()
     u_trim = tr.u.double().expand(B, 4).clone()
     s_init = plant.initial_state(x0, u_trim)
-    with torch.no_grad():  # the controller at rest at the trim: reset, then one period starts its filters
-        work.reset(x0, u_trim)
+    with torch.no_grad():  # the controller at rest at the trim, after one period has started its filters
         x, u_meas = plant.split(s_init)
-        work.step(plant.faults.measure(x), u_meas, commands_from_row(names, row0, scenario.mode, B), dtc)
-    s0 = torch.stack([*s_init.vehicle, *s_init.actuators, *_read_controller(work)], -1)
+        state, _, _ = work.step(work.initial_state(x0, u_trim), plant.faults.measure(x), u_meas,
+                                commands_from_row(names, row0, scenario.mode, B))
+    s0 = torch.stack([*s_init.vehicle, *s_init.actuators, *_read_controller(work, state)], -1)
     ctrl_names = tuple(n for _, ns in _controller_parts(work) for n in ns)
     full_names = (*STATE_NAMES, *_ACTUATOR_NAMES, *ctrl_names)
     n, nr, nw = s0.shape[-1], len(names), len(INPUT_NAMES)
@@ -401,14 +393,14 @@ def linearize_closed_loop(cfg: ExperimentConfig | Any = None, *, weights: str | 
         s = s0 + z[:n]
         row, w = row0 + z[n:n + nr], z[n + nr:]
         cols = s.unbind(-1)
-        _write_controller(work, cols[17:])
         ps = PlantState(VehicleState(*cols[:12]), ActuatorState(*cols[12:17]))
         x, u_meas = plant.split(ps)
-        u_cmd, _ = work.step(plant.faults.measure(x), u_meas, commands_from_row(names, row, scenario.mode, B), dtc)
+        nxt_state, u_cmd, _ = work.step(_write_controller(work, state, cols[17:]), plant.faults.measure(x), u_meas,
+                                        commands_from_row(names, row, scenario.mode, B))
         u_in = ControlInput(*(c + w[i] for i, c in enumerate(u_cmd)))
         for _ in range(n_sub):
             ps, _ = plant.advance(ps, u_in, dt)
-        nxt = torch.stack([*ps.vehicle, *ps.actuators, *_read_controller(work)], -1)
+        nxt = torch.stack([*ps.vehicle, *ps.actuators, *_read_controller(work, nxt_state)], -1)
         return nxt, torch.stack(tuple(u_cmd), -1)
 
     z0 = torch.zeros(n + nr + nw, dtype=torch.float64)
@@ -623,12 +615,11 @@ def adapted_approximators(cfg: ExperimentConfig | Any, duration_s: float) -> dic
     cfg = _linear_config(cfg if cfg is not None else ExperimentConfig())
     vehicle, plant, ctrl, scenario, tr = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, outputs="state")
-    u_prev = period.u_trim
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, outputs="state")
     with torch.no_grad():
         for k in range(n):
-            out = period(s, u_prev, table[k])
-            s, u_prev = out["s"], out["u_meas"]
+            carry, _ = period(carry, table[k])
+    ctrl.load_weights(carry.controller)
     return {k: copy.deepcopy(a) for k, a in ctrl.approx.items()}
 
 
@@ -666,22 +657,20 @@ def step_response_check(cfg: ExperimentConfig | Any, model: ClosedLoopLinear, co
         getattr(cfg.approximator, loop).adapt = False
     vehicle, plant, ctrl, scenario, tr = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, s, _ = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
+    period, carry, _ = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
     names = period.names
     row = torch.tensor(_trim_row(names, tr), dtype=torch.float64)
     row[names.index(command)] += step
     x0 = {nm: float(v) for nm, v in zip(STATE_NAMES, tr.x[0].double())}
     c0 = dict(zip(_COMMAND_NAMES, (float(v) for v in tr.u[0].double())))
-    u_prev = period.u_trim
     nl = []
     with torch.no_grad():
         for _ in range(n):
-            out = period(s, u_prev, row)
+            carry, out = period(carry, row)
             x, u_cmd = out["x"], out["u_cmd"]
             now = {**{nm: float(getattr(x, nm)[0]) - x0[nm] for nm in STATE_NAMES},
                    **{nm: float(c[0]) - c0[nm] for nm, c in zip(_COMMAND_NAMES, u_cmd)}}
             nl.append([now[o] for o in outputs])
-            s, u_prev = out["s"], out["u_meas"]
     u = torch.zeros(n, len(model.input_names), dtype=torch.float64)
     u[:, model.input_names.index(command)] = step
     lin = model.simulate(u)[:, [model.output_names.index(o) for o in outputs]]

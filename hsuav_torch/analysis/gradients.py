@@ -30,22 +30,19 @@ those through each window of ``window`` periods and cuts the graph between windo
 filters, adapted weights are detached; the parameters' own graph is kept). Truncation leaves out the dependence of
 a window's errors on the parameters through the state at the window's start; the value of the cost is exact.
 
-The in-place adaptive laws (``W += dW``) modify tensors that the approximators' forward pass saved for the backward
-pass; autograd would refuse them. Inside the approximators' methods the saved tensors that share the adapted
-weights' storage are therefore saved as copies (``torch.autograd.graph.saved_tensors_hooks``, installed on the
-approximator instances for the rollout only): the laws, their in-place updates and the simulated numbers are those
-of a plain run.
+The period is a pure function of its carry (:class:`~hsuav_torch.sim.closed_loop.PeriodCarry`: the plant, the
+controller's filters, references, integral and adapted weights, the metrics' accumulators), so cutting the graph
+between windows is detaching the carry, and the adaptive laws make new weights every period, which autograd
+differentiates as they are.
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import functools
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import torch
 from torch import Tensor
@@ -170,67 +167,8 @@ def _leaves(params: Mapping[str, Any], B: int) -> dict[str, Tensor]:
     return out
 
 
-@contextlib.contextmanager
-def _saved_weights_copied(approximators) -> Iterator[None]:
-    """Inside the approximators' forward / robust / adapt, save copies of tensors that share an adapted weight's
-    storage (the in-place laws then leave the saved values intact); removed on exit."""
-    def wrap(a, fn):
-        @functools.wraps(fn)
-        def call(*args, **kw):
-            ptrs = {b.untyped_storage().data_ptr() for n, b in a._buffers.items()
-                    if b is not None and n not in APPROXIMATOR_PARAMETERS}
-
-            def pack(t: Tensor) -> Tensor:
-                return t.detach().clone() if t.untyped_storage().data_ptr() in ptrs else t
-
-            with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
-                return fn(*args, **kw)
-        return call
-
-    installed = []
-    try:
-        for a in approximators:
-            for name in ("forward", "robust", "adapt"):
-                setattr(a, name, wrap(a, getattr(a, name)))
-                installed.append((a, name))
-        yield
-    finally:
-        for a, name in installed:
-            a.__dict__.pop(name, None)
-
-
 def _detach(t: Any) -> Any:
     return pytree.tree_map(lambda v: v.detach() if isinstance(v, Tensor) else v, t)
-
-
-def _cut_graph(s, u_prev, ctrl, metrics, keep: set[int]) -> tuple[Any, Any]:
-    """Detach the closed loop's state between two truncated-backpropagation windows: the joint plant state, the
-    last measured surfaces, the controller's references, filters, integrators and adapted weights, the metrics'
-    accumulators. Tensors in ``keep`` (ids: the parameters' buffers) and the filters' cached discretisations
-    (private attributes, functions of the parameters alone) keep their graph."""
-    def cut(obj) -> None:
-        for name, v in list(vars(obj).items()):
-            if name.startswith("_") or isinstance(v, torch.nn.Module):
-                continue
-            if isinstance(v, Tensor):
-                if id(v) not in keep and v.requires_grad:
-                    setattr(obj, name, v.detach())
-            elif isinstance(v, tuple) and any(isinstance(c, Tensor) for c in pytree.tree_leaves(v)):
-                setattr(obj, name, _detach(v))
-            elif hasattr(v, "__dict__") and type(v).__module__.startswith("hsuav_torch.control"):
-                cut(v)  # the prefilter and the DSC filters
-
-    cut(ctrl)
-    for a in ctrl.approx.values():
-        for name, b in list(a._buffers.items()):
-            if b is not None and name not in APPROXIMATOR_PARAMETERS and b.requires_grad:
-                a._buffers[name] = b.detach()
-    for name, v in list(vars(metrics).items()):
-        if isinstance(v, Tensor):
-            setattr(metrics, name, v.detach())
-        elif isinstance(v, dict):
-            setattr(metrics, name, _detach(v))
-    return _detach(s), _detach(u_prev)
 
 
 class _Sums:
@@ -274,47 +212,44 @@ def _metrics_from_sums(terms: Sequence[Tensor], channels: Sequence[str], count: 
 def _rollout(cfg, leaves: Mapping[str, Tensor], channels: Sequence[str], window: int | None, on_window: Callable | None,
              on_period: Callable | None):
     """One pass over the horizon (autograd as the caller's grad mode). Calls ``on_window(sums)`` at the end of every
-    window of ``window`` periods (and at the end), then cuts the graph there; returns (sums, period, controller)."""
+    window of ``window`` periods (and at the end), then cuts the graph there (detaches the carry); returns (sums,
+    period, final carry)."""
 
     vehicle, plant, ctrl, scenario, tr = build(cfg)
     B = batch_size(cfg)
-    keep = set()
     for key, leaf in leaves.items():
         owner, name = _target(ctrl, key)
-        buf = owner._buffers[name]
-        buf.copy_(leaf.expand(B))  # in place: the filters hold these very tensors (tau2, tau3, prefilter omega ...)
-        keep.add(id(buf))
+        owner._buffers[name].copy_(leaf.expand(B))  # in place: the parameter buffers then carry the leaf's graph
     dtc = cfg.controller.dt
     n = round(cfg.sim.duration / dtc)
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
-    metrics, faults = period.metrics, plant.faults
-    u_prev = period.u_trim
+    # After the copies: the initial state discretises the filters from the buffers as they now are.
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
+    faults = plant.faults
     sums = _Sums(channels)
-    with _saved_weights_copied(ctrl.approx.values()):
-        for k in range(n + 1):  # as simulate's loop (hsuav_torch/experiment/simulation.py), without logging
-            t = k * dtc
-            faults.update(t, s.actuators[:3])
-            s = plant.hold_stuck(s)
-            vehicle.disturbance = faults.disturbance(t)
-            last = k == n
-            live = ~metrics.diverged
-            out = (period.control if last else period)(s, u_prev, table[k])
-            sums.add(out, u_prev, period.u_trim, live, dtc)
-            if on_period is not None:
-                on_period(k, out, ctrl)
-            if last:
-                break
-            new = out["new"]
-            if bool(out["alarm"]) and bool(new.any()):
-                metrics.mark_diverged(new, t + dtc, out["reason"])
-            s, u_prev = out["s"], out["u_meas"]
-            if window is not None and (k + 1) % window == 0 and k + 1 < n:
-                on_window(sums)
-                s, u_prev = _cut_graph(s, u_prev, ctrl, metrics, keep)
-                sums = _Sums(channels)
-        if window is not None:
+    for k in range(n + 1):  # as simulate's loop (hsuav_torch/experiment/simulation.py), without logging
+        t = k * dtc
+        faults.update(t, carry.s.actuators[:3])
+        carry = carry._replace(s=plant.hold_stuck(carry.s))
+        vehicle.disturbance = faults.disturbance(t)
+        last = k == n
+        live = ~carry.metrics["diverged"]
+        u_prev = carry.u_prev
+        carry, out = (period.finish if last else period)(carry, table[k])
+        sums.add(out, u_prev, period.u_trim, live, dtc)
+        if on_period is not None:
+            on_period(k, out, carry)
+        if last:
+            break
+        new = out["new"]
+        if bool(out["alarm"]) and bool(new.any()):
+            carry = carry._replace(metrics=period.metrics.mark_diverged(carry.metrics, new, t + dtc, out["reason"]))
+        if window is not None and (k + 1) % window == 0 and k + 1 < n:
             on_window(sums)
-    return sums, period, ctrl
+            carry = _detach(carry)
+            sums = _Sums(channels)
+    if window is not None:
+        on_window(sums)
+    return sums, period, carry
 
 
 def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: float | None = None,
@@ -333,7 +268,8 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     window : int or None, periods per truncated-backpropagation window; None: the full horizon, or windows that keep
         the graph under ``max_graph_gb`` when the full horizon would not (see the module docstring).
     grad : bool, False: the cost only (one pass without autograd).
-    on_period : optional callable (k, period outputs, controller) after every period (tests read the trajectory).
+    on_period : optional callable (k, period outputs, carry after the period) after every period (tests read the
+        trajectory).
 
     Returns
     -------
@@ -353,8 +289,8 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     if window is not None and window >= n:
         window = None
 
-    def finish(terms, sums, period) -> tuple[dict, Tensor]:
-        m = _metrics_from_sums(terms, channels, torch.as_tensor(sums.count), period.metrics.diverged)
+    def finish(terms, sums, carry) -> tuple[dict, Tensor]:
+        m = _metrics_from_sums(terms, channels, torch.as_tensor(sums.count), carry.metrics["diverged"])
         return m, per_env_cost(m, objective)
 
     forward_s = backward_s = 0.0
@@ -362,16 +298,16 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     if not grad or window is not None:
         with torch.no_grad():
             t0 = time.perf_counter()
-            sums, period, _ = _rollout(cfg, leaves, channels, None, None, on_period if not grad else None)
-            _, per_env = finish(sums.terms(), sums, period)
+            sums, period, carry = _rollout(cfg, leaves, channels, None, None, on_period if not grad else None)
+            _, per_env = finish(sums.terms(), sums, carry)
             if not grad:
-                return GradientResult(float(per_env.mean()), {}, values, per_env, period.metrics.per_env(), n,
+                return GradientResult(float(per_env.mean()), {}, values, per_env, period.metrics.per_env(carry.metrics), n,
                                       cfg.sim.duration, None, time.perf_counter() - t0, 0.0,
                                       time.perf_counter() - start)
         # d cost / d sums at the final sums: what each window's sums are backpropagated with.
         finals = [t.detach().clone().requires_grad_(True) for t in sums.terms()]
         with torch.enable_grad():
-            d = torch.autograd.grad(finish(finals, sums, period)[1].mean(), finals, allow_unused=True)
+            d = torch.autograd.grad(finish(finals, sums, carry)[1].mean(), finals, allow_unused=True)
         seeds = [g if g is not None else torch.zeros_like(f) for g, f in zip(d, finals)]
 
         def on_window(ws) -> None:
@@ -389,8 +325,8 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     else:
         t0 = time.perf_counter()
         with torch.enable_grad():
-            sums, period, _ = _rollout(cfg, leaves, channels, None, None, on_period)
-            _, per_env = finish(sums.terms(), sums, period)
+            sums, period, carry = _rollout(cfg, leaves, channels, None, None, on_period)
+            _, per_env = finish(sums.terms(), sums, carry)
             cost = per_env.mean()
             forward_s = time.perf_counter() - t0
             t1 = time.perf_counter()
@@ -400,7 +336,7 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     grads = {k: (v.grad if v.grad is not None else torch.zeros_like(v)).detach() for k, v in leaves.items()}
     grads = {k: torch.where(torch.isfinite(g), g, torch.full_like(g, math.nan)) for k, g in grads.items()}
     per_env = per_env.detach()
-    return GradientResult(float(per_env.mean()), grads, values, per_env, _detach(period.metrics.per_env()), n,
+    return GradientResult(float(per_env.mean()), grads, values, per_env, _detach(period.metrics.per_env(carry.metrics)), n,
                           cfg.sim.duration, window, forward_s, backward_s, time.perf_counter() - start)
 
 

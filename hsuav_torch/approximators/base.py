@@ -23,11 +23,13 @@ class Approximator(nn.Module):
     """Base class of the neural approximators N(X) of the backstepping steps.
 
     Every weight is a buffer with a leading batch dimension (one set per environment, so each
-    Monte-Carlo sample adapts on its own). ``forward`` evaluates N(X); ``law`` is the closed-form adaptive law
-    over one controller period written once, as a pure function from the adapted weights (name -> tensor) to their
-    new values; ``adapt`` applies it to the buffers in place (what the closed loop runs); ``robust`` gives the
-    matching robust term. Since the weights are buffers, ``torch.func.functional_call(net, weights, (X,))``
-    evaluates N(X) at any weights, e.g. the ones ``law`` returned. No optimizer ever touches the weights: a run is simulated without autograd
+    Monte-Carlo sample adapts on its own). A subclass writes three pure functions of the adapted weights
+    (name -> tensor, :meth:`adapted`): ``output`` evaluates N(X), ``robust`` the matching robust term, and ``law``
+    is the closed-form adaptive law over one controller period, from the weights to their new values. The closed
+    loop carries the weights from period to period and passes them in and out explicitly
+    (:class:`~hsuav_torch.control.dsc.ControllerState`); ``forward(X)`` is ``output`` at the buffers (so
+    ``torch.func.functional_call(net, weights, (X,))`` evaluates N(X) at any weights), ``adapt`` applies ``law`` to
+    the buffers in place and :meth:`load_adapted` writes a run's weights back. No optimizer ever touches the weights: a run is simulated without autograd
     (``torch.inference_mode``), and where a gradient of a closed-loop cost with respect to the gains is
     taken (an analysis, with autograd on) it flows through the laws as the closed loop runs them. The laws are written for error dynamics
     ``z_dot = -k z + Delta(X) - N(X) - v + ...`` (``shared/DESIGN.md`` s. 4): N approximates Delta.
@@ -73,9 +75,13 @@ class Approximator(nn.Module):
                                                               self.device, APPROXIMATOR_PARAMETERS[key]))
 
     # --- the contract -----------------------------------------------------------------------------
-    def forward(self, X: Tensor) -> Tensor:  # pragma: no cover - abstract
-        """N(X): [B, n_in] -> [B, n_out]."""
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:  # pragma: no cover - abstract
+        """N(X) [B, n_out] for inputs X [B, n_in] at the adapted ``weights`` (:meth:`adapted`). Pure."""
         raise NotImplementedError
+
+    def forward(self, X: Tensor) -> Tensor:
+        """N(X): [B, n_in] -> [B, n_out], at the weights in the buffers."""
+        return self.output(self.adapted(), X)
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:  # pragma: no cover - abstract
@@ -90,23 +96,30 @@ class Approximator(nn.Module):
 
     def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
         """Advance the weights by ``dt`` (s) with :meth:`law`, in place (the buffers keep their storage)."""
-        for name, w in self.law(self.adapted(), X, z, dt, active).items():
+        self.load_adapted(self.law(self.adapted(), X, z, dt, active))
+
+    def load_adapted(self, weights: dict[str, Tensor]) -> None:
+        """Copy ``weights`` (adapted tensors by name, as :meth:`law` returns them) into the buffers, in place."""
+        for name, w in weights.items():
             getattr(self, name).copy_(w)
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:  # pragma: no cover - abstract
-        """Robust term v [B, n_out] for inputs X [B, n_in] and error z [B, n_out]."""
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:  # pragma: no cover - abstract
+        """Robust term v [B, n_out] for inputs X [B, n_in] and error z [B, n_out] at the adapted ``weights``. Pure."""
         raise NotImplementedError
 
-    def weight_norms(self) -> dict[str, Tensor]:
-        """Frobenius norm [B] of each adapted weight tensor (centres and widths: of their change)."""
-        return {name: self._deviation(name).flatten(1).norm(dim=1) for name in self._gains()}
+    def weight_norms(self, weights: dict[str, Tensor] | None = None) -> dict[str, Tensor]:
+        """Frobenius norm [B] of each adapted weight tensor (centres and widths: of their change), of ``weights``
+        (default: the buffers)."""
+        weights = self.adapted() if weights is None else weights
+        return {name: self._deviation(name, weights[name]).flatten(1).norm(dim=1) for name in self._gains()}
 
-    def lyapunov_weights(self) -> Tensor:
-        """1/2 sum tr(W^T Gamma^-1 W) [B] over the adapted tensors, with W* = 0 (centres, widths: their
-        initial values) as the reference, since the ideal weights are unknown."""
+    def lyapunov_weights(self, weights: dict[str, Tensor] | None = None) -> Tensor:
+        """1/2 sum tr(W^T Gamma^-1 W) [B] over the adapted tensors ``weights`` (default: the buffers), with W* = 0
+        (centres, widths: their initial values) as the reference, since the ideal weights are unknown."""
+        weights = self.adapted() if weights is None else weights
         total = torch.zeros(self.batch_size, device=self.device, dtype=self.dtype)
         for name, gain in self._gains().items():
-            total = total + 0.5 * self._deviation(name).flatten(1).pow(2).sum(1) / gain
+            total = total + 0.5 * self._deviation(name, weights[name]).flatten(1).pow(2).sum(1) / gain
         return total
 
     @classmethod
@@ -120,8 +133,10 @@ class Approximator(nn.Module):
         """Adapted buffer name -> its adaptation gain [B]."""
         return {}
 
-    def _deviation(self, name: str) -> Tensor:
-        return getattr(self, name)
+    def _deviation(self, name: str, value: Tensor) -> Tensor:
+        """``value`` of the adapted tensor ``name`` from its reference (W* = 0; centres and widths: their initial
+        values)."""
+        return value
 
     def _leak(self, z: Tensor, sigma: Tensor) -> Tensor:
         """Leakage factor [B, 1, 1] of the modification for the leakage ``sigma`` [B]: sigma, sigma |z| or 0."""

@@ -31,8 +31,8 @@ class AdaptiveBias(Approximator):
     def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w}
 
-    def forward(self, X: Tensor) -> Tensor:
-        return self.W[:, 0, :].expand(X.shape[0], self.n_out)
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
+        return weights["W"][:, 0, :].expand(X.shape[0], self.n_out)
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
@@ -40,7 +40,7 @@ class AdaptiveBias(Approximator):
         k = self._rate_scale(S, dt, self.gamma_w, active)
         return {"W": W + k * (z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
         return z * self._robust_gain()

@@ -142,8 +142,8 @@ class MLP(Approximator):
     def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w, "V": self.gamma_v}
 
-    def _deviation(self, name: str) -> Tensor:
-        return self.V - self.V_init if name == "V" else self.W
+    def _deviation(self, name: str, value: Tensor) -> Tensor:
+        return value - self.V_init if name == "V" else value
 
     def _hidden(self, X: Tensor, V: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(Xb = [X; 1] [B, n_in + 1], a = V^T Xb, S(a), S'(a) [B, n_h]) at the hidden weights V."""
@@ -159,9 +159,9 @@ class MLP(Approximator):
         S = torch.tanh(a)
         return S, 1.0 - S * S
 
-    def forward(self, X: Tensor) -> Tensor:
-        _, _, S, _ = self._hidden(X, self.V)
-        return small_sum(S.unsqueeze(-1) * self.W, 1)
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
+        _, _, S, _ = self._hidden(X, weights["V"])
+        return small_sum(S.unsqueeze(-1) * weights["W"], 1)
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
@@ -173,10 +173,10 @@ class MLP(Approximator):
         return {"W": W + kw * ((S - dS * a).unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W),
                 "V": V + kv * (xb.unsqueeze(-1) * (dS * wz).unsqueeze(1) - self._leak(z, self.sigma_v) * V)}
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        xb, a, _, dS = self._hidden(X, self.V)
-        sw = small_sum(small_sum((dS.unsqueeze(-1) * self.W).pow(2), -1), 1)  # |S' W|_F^2
+        xb, a, _, dS = self._hidden(X, weights["V"])
+        sw = small_sum(small_sum((dS.unsqueeze(-1) * weights["W"]).pow(2), -1), 1)  # |S' W|_F^2
         gain = (small_sum(xb.pow(2), 1) * sw + small_sum((dS * a).pow(2), 1) + self.c0) / self.eta
         return z * gain.unsqueeze(-1)

@@ -57,8 +57,8 @@ class RBF(Approximator):
         d2 = (X.unsqueeze(1) - self.centres).pow(2).sum(-1)
         return torch.exp(-d2 / self.widths.pow(2))
 
-    def forward(self, X: Tensor) -> Tensor:
-        return torch.einsum("bc,bco->bo", self.basis(X), self.W)
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
+        return torch.einsum("bc,bco->bo", self.basis(X), weights["W"])
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
@@ -66,7 +66,7 @@ class RBF(Approximator):
         k = self._rate_scale(S, dt, self.gamma_w, active)
         return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
         return z * self._robust_gain()

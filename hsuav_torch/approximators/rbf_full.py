@@ -62,9 +62,9 @@ class FullyTunedRBF(Approximator):
     def _gains(self) -> dict[str, Tensor]:
         return {"W": self.gamma_w, "C": self.gamma_c, "Wd": self.gamma_s}
 
-    def _deviation(self, name: str) -> Tensor:
+    def _deviation(self, name: str, value: Tensor) -> Tensor:
         ref = {"C": self.c_init, "Wd": self.w_init}.get(name)
-        return getattr(self, name) if ref is None else getattr(self, name) - ref
+        return value if ref is None else value - ref
 
     def _terms(self, X: Tensor, C: Tensor, Wd: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(S [B, n_c], dS/dc [B, n_c, n_in], dS/dw [B, n_c], S'_c c + S'_w w [B, n_c]) at centres C, widths Wd."""
@@ -80,8 +80,8 @@ class FullyTunedRBF(Approximator):
         """S(X) [B, n_c] at the current centres and widths."""
         return self._terms(X, self.C, self.Wd)[0]
 
-    def forward(self, X: Tensor) -> Tensor:
-        return torch.einsum("bc,bco->bo", self.basis(X), self.W)
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
+        return torch.einsum("bc,bco->bo", self._terms(X, weights["C"], weights["Wd"])[0], weights["W"])
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
@@ -98,12 +98,12 @@ class FullyTunedRBF(Approximator):
                 "C": C + kc * (a.unsqueeze(-1) * dS_dc - leak_c * (C - self.c_init)),
                 "Wd": (Wd + ks * (a * dS_dw - leak_s * (Wd - self.w_init))).clamp(min=self.min_width)}
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         if not self.use_robust:
             return torch.zeros_like(z)
-        S, dS_dc, dS_dw, lin = self._terms(X, self.C, self.Wd)
+        S, dS_dc, dS_dw, lin = self._terms(X, weights["C"], weights["Wd"])
         # W^T S'_c and W^T S'_w with S' block-diagonal (each centre's own derivative): entries W_co dS_c/d.
-        w2 = self.W.pow(2).sum(-1)  # [B, n_c]
+        w2 = weights["W"].pow(2).sum(-1)  # [B, n_c]
         jc = (w2 * dS_dc.pow(2).sum(-1)).sum(1)
         jw = (w2 * dS_dw.pow(2)).sum(1)
         gain = (jc + jw + lin.pow(2).sum(1) + self.c0) / self.eta

@@ -18,12 +18,12 @@ class Zero(Approximator):
         kw = {k: v for k, v in kw.items() if k in ("gamma_w", "sigma_w", "modification", "normalize", "eta", "c0", "robust")}
         super().__init__(n_in, n_out, batch_size, dtype=dtype, device=device, **kw)
 
-    def forward(self, X: Tensor) -> Tensor:
+    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
         return X.new_zeros(X.shape[0], self.n_out)
 
     def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
             ) -> dict[str, Tensor]:
         return {}  # nothing adapts
 
-    def robust(self, X: Tensor, z: Tensor) -> Tensor:
+    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
         return torch.zeros_like(z)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, ClassVar, Mapping, Protocol, Sequence
+from typing import Callable, ClassVar, Mapping, NamedTuple, Protocol, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -34,7 +34,7 @@ from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES",
+__all__ = ["DynamicSurfaceController", "ControllerState", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES",
            "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows", "b1_inverse_rows", "matvec", "transpose", "solve3",
            "throttle_for_thrust_coefficient"]
 
@@ -175,6 +175,33 @@ class LoopOptions:
 LOOP_OUTPUTS = {"loop1": 2, "loop2": 3, "loop3": 3}
 
 
+class ControllerState(NamedTuple):
+    """Everything of the controller that evolves from period to period, each entry [B] (a pytree: the closed loop
+    carries it, a compiled period takes and returns it).
+
+    ref, ref_rate : the command prefilter's reference and its rate (rad, rad/s), per commanded channel (alpha, beta,
+        mu in attitude mode; gamma, chi in flight-path mode).
+    x2d : step 2's filtered reference [alpha, beta, mu] (rad; flight-path mode, else empty: the prefilter's
+        reference is x2d).  x3d : step 3's filtered reference [p, q, r] (rad/s).
+    delta_bar : ControlInput, the low-passed measured deflections the alpha inversion reads (rad, -).
+    alpha_d, mu_d : rad, step 1's inversion of the previous period (its fallback).  v_int : m, the speed error's
+        integral.
+    started : bool [], whether the DSC filters hold a state (else they start at this period's inputs).
+    weights : loop -> the approximator's adapted tensors (name -> tensor [B, ...]), as its ``law`` takes them.
+    """
+
+    ref: Columns
+    ref_rate: Columns
+    x2d: Columns
+    x3d: Columns
+    delta_bar: ControlInput
+    alpha_d: Tensor
+    mu_d: Tensor
+    v_int: Tensor
+    started: Tensor
+    weights: dict[str, dict[str, Tensor]]
+
+
 class DynamicSurfaceController(nn.Module):
     """The paper's controller for a batch of B environments.
 
@@ -194,7 +221,9 @@ class DynamicSurfaceController(nn.Module):
         is a tensor [B] either way (buffers), so a compiled period reads them as inputs and serves every value with
         one graph.
 
-    Call :meth:`reset` with the initial measurement, then :meth:`step` once per controller period.
+    :meth:`initial_state` gives the controller's state (:class:`ControllerState`) at the initial measurement;
+    :meth:`step` maps it over one controller period, a pure function (the approximators' weights are carried in
+    the state; :meth:`load_weights` writes them back into the modules).
     """
 
     def __init__(self, model: WingedCone, cfg: ControllerParams, loops: Mapping[str, LoopSettings],
@@ -226,10 +255,15 @@ class DynamicSurfaceController(nn.Module):
         if mode not in ("attitude", "flight_path"):
             raise ValueError(f"controller mode {mode!r}: expected 'attitude' or 'flight_path'")
         self.flight_path = mode == "flight_path"
-        self.prefilter = SecondOrderPrefilter(self.prefilter_omega, self.prefilter_zeta)
-        self.filter2 = FirstOrderFilter(self.tau2)
-        self.filter3 = FirstOrderFilter(self.tau3)
-        self.delta_bar = FirstOrderFilter(self.tau_delta)
+        self.discretise()
+
+    def discretise(self) -> None:
+        """The command prefilter, the DSC filters (tau2, tau3) and the deflection low-pass (tau_delta) discretised for
+        the period ``cfg.dt`` from the parameters' current values (their tensors [B])."""
+        dt = self.cfg.dt
+        self.prefilter = SecondOrderPrefilter(self.prefilter_omega, self.prefilter_zeta, dt)
+        self.filter2, self.filter3 = FirstOrderFilter(self.tau2, dt), FirstOrderFilter(self.tau3, dt)
+        self.delta_bar = FirstOrderFilter(self.tau_delta, dt)
 
     def model_terms(self, x: VehicleState, u0: ControlInput) -> tuple[dict[str, Tensor], VehicleState, Rows]:
         """Nominal forces and moments, the state derivative and the entries [B] of b2 (rows p, q, r; columns
@@ -238,15 +272,23 @@ class DynamicSurfaceController(nn.Module):
         return fm, self.model.derivatives_from_forces(x, fm), self.model.control_effectiveness_rows(x, u0)
 
     # --- setup --------------------------------------------------------------------------------------
-    def reset(self, x: Tensor | VehicleState, u0: Tensor | ControlInput) -> None:
-        """Initialise references at the measured state x ([B, 12] or named) and deflections u0 ([B, 4] or named)."""
-        x = named(VehicleState, x)
-        self.prefilter.reset((x.gamma, x.chi) if self.flight_path else (x.alpha, x.beta, x.mu))
-        self.filter2.x = self.filter3.x = None
-        self.delta_bar.x = ControlInput(*(c.clone() for c in named(ControlInput, u0)))
-        self.alpha_d = x.alpha.clone()
-        self.mu_d = x.mu.clone()
-        self.v_int = torch.zeros_like(x.V)
+    def initial_state(self, x: Tensor | VehicleState, u0: Tensor | ControlInput) -> ControllerState:
+        """The controller's state at the measured state x ([B, 12] or named) and deflections u0 ([B, 4] or named):
+        references at rest there, the DSC filters to start at their first inputs, the speed integral at 0 and the
+        approximators' weights as their buffers hold them (copies). Also discretises the filters again
+        (:meth:`discretise`), from the parameters' current values (a run that sets them in place, e.g. to
+        differentiate with respect to them, does so before)."""
+        x, u0 = named(VehicleState, x), named(ControlInput, u0)
+        self.discretise()
+        ref = (x.gamma, x.chi) if self.flight_path else (x.alpha, x.beta, x.mu)
+        zeros = lambda n: tuple(torch.zeros_like(x.h) for _ in range(n))  # noqa: E731 - n fresh [B] tensors
+        own = lambda cols: tuple(c.clone() for c in cols)  # noqa: E731 - fresh [B] tensors, not views of x
+        return ControllerState(
+            ref=own(ref), ref_rate=zeros(len(ref)), x2d=zeros(3) if self.flight_path else (), x3d=zeros(3),
+            delta_bar=ControlInput(*own(u0)), alpha_d=x.alpha.clone(), mu_d=x.mu.clone(), v_int=zeros(1)[0],
+            started=torch.zeros((), dtype=torch.bool, device=x.h.device),
+            weights={loop: {k: w.clone(memory_format=torch.preserve_format) for k, w in a.adapted().items()}
+                     for loop, a in self.approx.items()})
 
     def features(self, loop: str, ctx: dict) -> Tensor:
         """Scaled approximator input X [B, n_in] of ``loop``."""
@@ -254,19 +296,20 @@ class DynamicSurfaceController(nn.Module):
         return torch.stack(cols, dim=-1) / self._scales[loop]
 
     # --- the control law -------------------------------------------------------------------------------
-    def _inversion(self, x: VehicleState, a: Columns, fm: dict[str, Tensor], u_bar: ControlInput
-                   ) -> tuple[Tensor, Tensor]:
-        """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (DESIGN.md s. 3)."""
+    def _inversion(self, x: VehicleState, a: Columns, fm: dict[str, Tensor], u_bar: ControlInput,
+                   previous: ControllerState) -> tuple[Tensor, Tensor]:
+        """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (DESIGN.md s. 3),
+        from the previous period's (``previous``) where it is undefined."""
         m, g, V, gam = self.model.mass, self.model.gravity, x.V, x.gamma
         y1 = m * V * a[0] + m * g * torch.cos(gam)
         y2 = m * V * torch.cos(gam) * a[1]
         mu_max = math.radians(self.cfg.mu_max_deg)
         small = y1.abs() < 1e-3 * m * g  # near A -> 0 the bank is undefined: hold it
-        mu_d = torch.where(small, self.mu_d, torch.atan(y2 / torch.where(small, torch.ones_like(y1), y1)))
+        mu_d = torch.where(small, previous.mu_d, torch.atan(y2 / torch.where(small, torch.ones_like(y1), y1)))
         mu_d = mu_d.clamp(-mu_max, mu_max)
         lift_needed = y1 / torch.cos(mu_d)  # signed: negative lift is allowed
         qs, thrust, mach = fm["qbar"] * self.model.s_ref, fm["T"], fm["mach"]
-        alpha = self.alpha_d
+        alpha = previous.alpha_d
         for _ in range(self.cfg.newton_iterations):
             cl, dcl = self.model.lift_coefficient(alpha, mach, u_bar)
             f = qs * cl + thrust * torch.sin(alpha) - lift_needed
@@ -275,74 +318,82 @@ class DynamicSurfaceController(nn.Module):
         cl, _ = self.model.lift_coefficient(alpha, mach, u_bar)
         resid = (qs * cl + thrust * torch.sin(alpha) - lift_needed).abs()
         ok = torch.isfinite(alpha) & (resid < 1e-6 * m * g + 1e-3 * lift_needed.abs())
-        alpha = torch.where(ok, alpha, self.alpha_d)  # fall back to the previous value
+        alpha = torch.where(ok, alpha, previous.alpha_d)  # fall back to the previous value
         alpha = alpha.clamp(math.radians(self.cfg.alpha_min_deg), math.radians(self.cfg.alpha_max_deg))
         return alpha, mu_d
 
-    def step(self, x: Tensor | VehicleState, u0: Tensor | ControlInput, cmd: dict[str, Tensor], dt: float
-             ) -> tuple[ControlInput, dict[str, Tensor]]:
-        """One controller period.
+    def step(self, state: ControllerState, x: Tensor | VehicleState, u0: Tensor | ControlInput,
+             cmd: dict[str, Tensor]) -> tuple[ControllerState, ControlInput, dict[str, Tensor]]:
+        """One controller period of ``cfg.dt``, a pure function of its arguments (and of the parameters).
 
         Parameters
         ----------
+        state : ControllerState, the controller's state at the start of the period (:meth:`initial_state`, or what
+            the previous period returned).
         x : measured state ([B, 12] or named).  u0 : measured actuator outputs ([B, 4] or named).
         cmd : dict with ``x2c`` [B, 3] (alpha, beta, mu commands, rad; attitude mode) or ``x1c`` [B, 2]
             (gamma, chi, rad) and ``beta_c`` [B] (flight-path mode), and ``V_c`` [B] (m/s).
-        dt : float, controller period (s).
 
         Returns
         -------
+        state : ControllerState at the end of the period (filters, references, integral and weights advanced).
         u_cmd : ControlInput, actuator commands [de, da, dr (rad), phi], each [B].
         telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3 [B, n], approximator outputs, b2
             [B, 3, 3], the nominal model's f2 = x2_dot - b1 x3 and f3 = x3_dot at (x, u0) (``f2_nom``, ``f3_nom``
             [B, 3]), the surface increments ``du`` [B, 3] (rad) over u0, the approximators' scaled inputs ``X<i>``
             [B, n_in], ...).
         """
-        model = self.model
+        model, dt, weights = self.model, self.cfg.dt, dict(state.weights)
         xc, uc = named(VehicleState, x), named(ControlInput, u0)
         x2, x3 = (xc.alpha, xc.beta, xc.mu), (xc.p, xc.q, xc.r)
         fm, dx, b2 = self.model_terms(xc, uc)
         b1 = b1_rows(xc.alpha, xc.beta)
-        u_bar, _ = self.delta_bar.output(uc)
+        u_bar = state.delta_bar
         ctx = {**self.ctx, "x": xc, "u0": uc, "z1": (torch.zeros_like(xc.h),) * 2}
         tel: dict[str, Tensor] = {}
+        alpha_d, mu_d, x2d_next = state.alpha_d, state.mu_d, ()
         if self.flight_path:
-            ref1, ref1_dot = self.prefilter.x, self.prefilter.v
+            ref1, ref1_dot = state.ref, state.ref_rate
             z1 = (xc.gamma - ref1[0], torch.remainder(xc.chi - ref1[1] + math.pi, 2 * math.pi) - math.pi)
             ctx["z1"] = z1
             a = tuple(rd - self.k1 * z for rd, z in zip(ref1_dot, z1))
-            alpha_d, mu_d = self._inversion(xc, a, fm, u_bar)
-            self.alpha_d, self.mu_d = alpha_d, mu_d
+            alpha_d, mu_d = self._inversion(xc, a, fm, u_bar, state)
             X1, z1_t = self.features("loop1", ctx), torch.stack(z1, -1)
             minus_z1 = -z1_t
-            n1 = self.approx["loop1"](X1)
-            r1 = self.approx["loop1"].robust(X1, minus_z1)  # eq. 15: r1 = -z1 (...)/eta
+            approx1, w1 = self.approx["loop1"], weights["loop1"]
+            n1 = approx1.output(w1, X1)
+            r1 = approx1.robust(w1, X1, minus_z1)  # eq. 15: r1 = -z1 (...)/eta
             x2_bar = (alpha_d + n1[:, 0] + r1[:, 0], cmd["beta_c"], mu_d + n1[:, 1] + r1[:, 1])
-            x2d, x2d_dot = self.filter2.output(x2_bar)
+            x2d = _started(state, state.x2d, x2_bar)
+            x2d_dot = self.filter2.rate(x2d, x2_bar)
+            x2d_next = self.filter2.step(x2d, x2_bar)
             tel.update(ref1=torch.stack(ref1, -1), ref1_dot=torch.stack(ref1_dot, -1), z1=z1_t, N1=n1, r1=r1, X1=X1,
                        x2_bar=torch.stack(x2_bar, -1))
             if self.loop_cfg["loop1"].adapt:
-                self.approx["loop1"].adapt(X1, minus_z1, dt)  # eq. 16: W1_dot = Gamma (-S z1 - sigma W1)
+                weights["loop1"] = approx1.law(w1, X1, minus_z1, dt)  # eq. 16: W1_dot = Gamma (-S z1 - sigma W1)
         else:
-            x2d, x2d_dot = self.prefilter.x, self.prefilter.v
+            x2d, x2d_dot = state.ref, state.ref_rate
         z2 = tuple(a - b for a, b in zip(x2, x2d))
         ctx["z2"] = z2
         f2 = tuple(d - bx for d, bx in zip((dx.alpha, dx.beta, dx.mu), matvec(b1, x3)))
         X2, z2_t = self.features("loop2", ctx), torch.stack(z2, -1)
-        n2, r2 = self.approx["loop2"](X2), self.approx["loop2"].robust(X2, z2_t)
+        approx2, w2 = self.approx["loop2"], weights["loop2"]
+        n2, r2 = approx2.output(w2, X2), approx2.robust(w2, X2, z2_t)
         x3_bar = matvec(b1_inverse_rows(xc.alpha, xc.beta), tuple(
             -self.k2 * z - f + xd - n - r for z, f, xd, n, r in zip(z2, f2, x2d_dot, n2.unbind(-1), r2.unbind(-1))))
-        x3d, x3d_dot = self.filter3.output(x3_bar)
+        x3d = _started(state, state.x3d, x3_bar)
+        x3d_dot = self.filter3.rate(x3d, x3_bar)
         z3 = tuple(a - b for a, b in zip(x3, x3d))
         X3, z3_t = self.features("loop3", ctx), torch.stack(z3, -1)
-        n3, v3 = self.approx["loop3"](X3), self.approx["loop3"].robust(X3, z3_t)
+        approx3, w3 = self.approx["loop3"], weights["loop3"]
+        n3, v3 = approx3.output(w3, X3), approx3.robust(w3, X3, z3_t)
         rhs = tuple(-self.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
             z3, (dx.p, dx.q, dx.r), x3d_dot, matvec(transpose(b1), z2), n3.unbind(-1), v3.unbind(-1)))
         du = solve3(b2, rhs)  # the surface increments over the measured deflections u0
         surfaces = tuple(u + d for u, d in zip(uc[:3], du))
         # Speed: PI through the nominal thrust and drag, V_dot = (T cos a cos b - D)/m - g sin gamma.
         zv = xc.V - cmd["V_c"]
-        v_dot_d = -self.k_v * zv - self.k_vi * self.v_int
+        v_dot_d = -self.k_v * zv - self.k_vi * state.v_int
         thrust_d = (fm["D"] + model.mass * (v_dot_d + model.gravity * torch.sin(xc.gamma))) / (
             torch.cos(xc.alpha) * torch.cos(xc.beta))
         phi_c = throttle_for_thrust_coefficient(thrust_d / (fm["qbar"] * model.s_ref))
@@ -353,31 +404,41 @@ class DynamicSurfaceController(nn.Module):
             if not self.loop_cfg[loop].adapt:
                 continue  # adaptation off: the approximator stays at its initial weights
             active = ~sat if self.loop_cfg[loop].freeze_on_saturation else None
-            self.approx[loop].adapt(X, z, dt, active)
-        # Advance the filters and the integrator over the period.
-        if self.flight_path:
-            self.filter2.advance(x2_bar, dt)
-            self.prefilter.advance(cmd["x1c"].unbind(-1), dt)
-        else:
-            self.prefilter.advance(cmd["x2c"].unbind(-1), dt)
-        self.filter3.advance(x3_bar, dt)
-        self.delta_bar.advance(uc, dt)
-        self.v_int = self.v_int + zv * dt
+            weights[loop] = self.approx[loop].law(weights[loop], X, z, dt, active)
+        # The filters and the integrator over the period.
+        c = cmd["x1c"] if self.flight_path else cmd["x2c"]
+        ref, ref_rate = self.prefilter.step(state.ref, state.ref_rate, c.unbind(-1))
+        nxt = ControllerState(ref=ref, ref_rate=ref_rate, x2d=x2d_next, x3d=self.filter3.step(x3d, x3_bar),
+                              delta_bar=self.delta_bar.step(state.delta_bar, uc), alpha_d=alpha_d, mu_d=mu_d,
+                              v_int=state.v_int + zv * dt, started=torch.ones_like(state.started), weights=weights)
         tel.update(x2d=torch.stack(x2d, -1), x2d_dot=torch.stack(x2d_dot, -1), z2=z2_t, x3d=torch.stack(x3d, -1),
                    z3=z3_t, N2=n2, r2=r2, N3=n3, v3=v3, saturated=sat, b2=stack_rows(b2), f2_nom=torch.stack(f2, -1),
                    f3_nom=torch.stack((dx.p, dx.q, dx.r), -1), du=torch.stack(du, -1), X2=X2, X3=X3)
-        return u_cmd, tel
+        return nxt, u_cmd, tel
 
     def _saturated(self, surfaces: Sequence[Tensor]) -> Tensor:
         """Bool [B]: any physical surface command beyond the position limit (commands as columns [B])."""
         left, right, rudder = surfaces_beyond(surfaces, self.max_deflection).unbind(-1)
         return left | right | rudder
 
-    def lyapunov(self, tel: dict[str, Tensor]) -> Tensor:
-        """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W)."""
+    def lyapunov(self, tel: dict[str, Tensor], state: ControllerState) -> Tensor:
+        """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W), from a period's
+        telemetry and the weights of ``state``."""
         v = 0.5 * (tel["z2"].pow(2).sum(-1) + tel["z3"].pow(2).sum(-1))
         if "z1" in tel:
             v = v + 0.5 * tel["z1"].pow(2).sum(-1)
-        for a in self.approx.values():
-            v = v + a.lyapunov_weights()
+        for loop, a in self.approx.items():
+            v = v + a.lyapunov_weights(state.weights[loop])
         return v
+
+    def load_weights(self, state: ControllerState) -> None:
+        """Copy the weights of ``state`` into the approximators' buffers (a run's weights, for ``state_dict`` and
+        what reads the modules after it)."""
+        for loop, a in self.approx.items():
+            a.load_adapted(state.weights[loop])
+
+
+def _started(state: ControllerState, x: Columns, u: Columns) -> Columns:
+    """A DSC filter's state for this period: ``x``, or its first input ``u`` in the first period (x_d(0) = x_bar_d(0),
+    the paper's eqs. 11 and 18; ``state.started`` is a tensor, so that the first period is the same graph)."""
+    return tuple(torch.where(state.started, a, b) for a, b in zip(x, u))

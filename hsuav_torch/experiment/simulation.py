@@ -18,9 +18,9 @@ from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
 from .._lowering import PrecompiledStep
-from ..control.dsc import DynamicSurfaceController
+from ..control.dsc import ControllerState, DynamicSurfaceController
 from ..errors import ConfigError
-from ..sim.closed_loop import ControllerPeriod
+from ..sim.closed_loop import ControllerPeriod, own
 from ..sim.faults import Faults
 from ..sim.feasibility import Feasibility, screen
 from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
@@ -242,13 +242,12 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     n_ctrl = round(duration / dtc)
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
-    period, s, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1,
-                                         outputs="state" if rec is None else "sample")
-    metrics = period.metrics
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1,
+                                             outputs="state" if rec is None else "sample")
     mode = compile_mode(cfg.sim.compile)
     fast = PrecompiledStep(period, B) if mode != "never" else None
     run_period = period
-    u_prev = period.u_trim
+    exits_before = vehicle.validity_exits.clone()
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
@@ -261,55 +260,62 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k and stop is not None and stop.is_set():
                     raise KeyboardInterrupt("stop requested")
                 t = k * dtc
-                faults.update(t, s.actuators[:3])
-                s = plant.hold_stuck(s)
+                faults.update(t, carry.s.actuators[:3])
+                held = plant.hold_stuck(carry.s)
+                if held is not carry.s:
+                    carry = carry._replace(s=own(held))
                 vehicle.disturbance = faults.disturbance(t)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
                 if k == 1:
                     eager_from = time.perf_counter()
-                if fast is not None and run_period is period and k in (1, AUTO_DECIDE_AT) and not last:
-                    eager_s = (time.perf_counter() - eager_from) / max(k - 1, 1)
-                    if _fast_path_pays(mode, fast, (s, u_prev, table[k]), k, n_ctrl, eager_s):
+                if fast is not None and run_period is period and k in (0, AUTO_DECIDE_AT) and not last:
+                    eager_s = (time.perf_counter() - eager_from) / max(k - 1, 1) if k else 0.0
+                    carry = own(carry)  # one layout, no shared storage: the compiled period's guards then hold
+                    if _fast_path_pays(mode, fast, (carry, table[k]), k, n_ctrl, eager_s):
                         run_period = fast
-                # The first period runs eagerly: it starts the filters, so that the fast path compiles one graph.
-                fn = period.control if last else run_period if k else period
-                out = fn(s, u_prev, table[k])
-                if fn is fast and k in (1, AUTO_DECIDE_AT):
+                if last:
+                    carry, out = period.finish(carry, table[k])
+                else:
+                    carry, out = run_period(carry, table[k])
+                if run_period is fast and k in (0, AUTO_DECIDE_AT):
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
                 if rec is not None and k % every == 0:
                     blocks = _record(rec, t, period.sample(out) if last else out["sample"], period.layout,
-                                     ctrl, cfg.sim.batch_size)
+                                     ctrl, carry.controller, cfg.sim.batch_size)
                     if on_sample is not None:
                         on_sample(t, {name: signal for block in blocks for name, signal in split(*block).items()})
                 if last:
                     break
                 if bool(out["alarm"]):  # one host check per period: a divergence or a fit-range exit
+                    vehicle.validity_exits = exits_before + carry.exits
                     vehicle.warn_exits()
                     new = out["new"]
                     if bool(new.any()):
-                        x_last = stacked(s.vehicle)
+                        x_last = stacked(carry.s.vehicle)  # frozen where diverged: the state before this period
                         records += [_divergence_record(vehicle, ids, grid, i, t + dtc, int(out["reason"][i]),
                                                        x_last[i], screened and screened["feasibility"])
                                     for i in torch.nonzero(new).flatten().tolist()]
-                        metrics.mark_diverged(new, t + dtc, out["reason"])
-                s, u_prev = out["s"], out["u_meas"]
+                        carry = carry._replace(metrics=period.metrics.mark_diverged(carry.metrics, new, t + dtc,
+                                                                                    out["reason"]))
                 if progress is not None and k % 500 == 0:
                     progress(k / n_ctrl)
-                if estimate_at and k % 50 == 0 and time.perf_counter() > estimate_at:
+                if estimate_at and k and k % 50 == 0 and time.perf_counter() > estimate_at:
                     rate = k / (time.perf_counter() - start)
                     log.info("%d controller periods of %d in %.1f s: about %.3g s of wall time for the run",
                              k, n_ctrl, time.perf_counter() - start, n_ctrl / rate)
                     estimate_at = 0.0
         except KeyboardInterrupt as err:
             interrupted = err
+    vehicle.validity_exits = exits_before + carry.exits
+    ctrl.load_weights(carry.controller)  # the run's weights in the approximators' buffers (state_dict, the app)
     wall = time.perf_counter() - start
     info = {"wall_time_s": wall, "compile": dict(fast.info) if run_period is fast else {"how": "eager"},
             "env_steps": B * k * period.n_sub, "controller_steps": k, "t_end_s": k * dtc,
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records, "env_ids": list(ids),
-            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": metrics.channels}
+            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": period.metrics.channels}
     if grid is not None:
         info["grid"] = grid
     if screened is not None:
@@ -320,7 +326,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     else:
         info["feasibility"] = {"screened": False}
     base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
-    base.metrics = metrics.per_env()
+    base.metrics = period.metrics.per_env(carry.metrics)
     if screened is not None:
         base.metrics["feasible"] = screened["feasibility"].feasible.to(torch.float64)
     # The ultimate bound, fitted to the logged composite Lyapunov value (NaN without logging, and for diverged
@@ -341,8 +347,8 @@ AUTO_DECIDE_AT = 21
 
 
 def _fast_path_pays(mode: str, fast: PrecompiledStep, args: tuple, k: int, n_ctrl: int, eager_s: float) -> bool:
-    """Whether the run switches to the compiled period at period ``k`` (1 or :data:`AUTO_DECIDE_AT`): always with
-    ``sim.compile=true``; with ``auto``, at period 1 if a compiled period of this structure is on disk, and at
+    """Whether the run switches to the compiled period at period ``k`` (0 or :data:`AUTO_DECIDE_AT`): always with
+    ``sim.compile=true``; with ``auto``, at period 0 if a compiled period of this structure is on disk, and at
     :data:`AUTO_DECIDE_AT` if the rest of the run would take longer eagerly (``eager_s`` s per period, measured)
     than a cold compile (:attr:`PrecompiledStep.cold_compile_s`)."""
     if mode == "always" or fast.on_disk(args):
@@ -381,17 +387,19 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterG
 
 
 def _record(rec: SignalRecorder, t: float, sample: Tensor, layout: Layout, ctrl: DynamicSurfaceController,
-            point_size: int) -> list[tuple[Tensor, Layout]]:
+            state: ControllerState, point_size: int) -> list[tuple[Tensor, Layout]]:
     """Record one sample of every logged signal, in two blocks: the period's ``sample`` [B, n] (columns as ``layout``,
-    :attr:`ControllerPeriod.layout`) and the approximators' adapted tensors [G, k] of the first environment of
-    each block of ``point_size`` (each grid point's environment 0). Returns the blocks, (tensor, layout) each."""
+    :attr:`ControllerPeriod.layout`) and the approximators' adapted tensors [G, k] (of the controller's ``state``) of
+    the first environment of each block of ``point_size`` (each grid point's environment 0). Returns the blocks,
+    (tensor, layout) each."""
     weights, weight_layout = [], {}
     # Every adapted tensor of environment 0 (of each grid point), per loop: W3_env0 is the paper's Fig. 7.
     for i, (loop, a) in enumerate(ctrl.approx.items(), start=1):
         if loop == "loop1" and "z1" not in layout:
             continue  # step 1 exists in flight-path mode only
         for name in a._gains():
-            w = a._deviation(name) if name in ("C", "Wd") else getattr(a, name)
+            w = state.weights[loop][name]
+            w = a._deviation(name, w) if name in ("C", "Wd") else w
             w0 = w[::point_size].reshape(-1, w.shape[1], w[0].numel() // w.shape[1])
             weights.append(w0.flatten(1))
             weight_layout[f"{name}{i}_env0"] = _weight_components(name, w0.shape[1], w0.shape[2])

@@ -8,14 +8,14 @@ import functools
 import math
 import operator
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import torch
 from torch import Tensor
 from torch.utils import _pytree as pytree
 
 from .._lowering import small_sum
-from ..control.dsc import DynamicSurfaceController, b1_rows, matvec
+from ..control.dsc import ControllerState, DynamicSurfaceController, b1_rows, matvec
 from ..errors import ConfigError
 from ..vehicle.atmosphere import atmosphere
 from ..vehicle.dynamics import mix_elevons
@@ -25,7 +25,7 @@ from .metrics import StreamingMetrics
 from .plant import ActuatedPlant, PlantState
 from .scenarios import Scenario
 
-__all__ = ["ControllerPeriod", "CommandStream", "Envelope", "command_table", "commands_from_row", "lumped_uncertainty",
+__all__ = ["ControllerPeriod", "PeriodCarry", "own", "CommandStream", "Envelope", "command_table", "commands_from_row", "lumped_uncertainty",
            "tracking_errors"]
 
 
@@ -164,20 +164,36 @@ def lumped_uncertainty(plant: ActuatedPlant, x: VehicleState, u0: ControlInput, 
     return torch.stack(f2, -1) - tel["f2_nom"], delta3
 
 
+class PeriodCarry(NamedTuple):
+    """What one controller period hands the next (a pytree of tensors [B]): the joint plant state ``s``
+    (PlantState), the surfaces measured in the previous period ``u_prev`` (ControlInput, for the rate metric), the
+    controller's state (:class:`~hsuav_torch.control.dsc.ControllerState`, its adapted weights included), the
+    metrics' accumulators (:meth:`~hsuav_torch.sim.metrics.StreamingMetrics.initial`, the divergence record
+    included) and ``exits``, the plant steps each environment spent outside the aerodynamic fits' range (int64)."""
+
+    s: PlantState
+    u_prev: ControlInput
+    controller: ControllerState
+    metrics: dict[str, Tensor]
+    exits: Tensor
+
+
 class ControllerPeriod:
-    """One controller period of the closed loop for the whole batch; the unit the fast path compiles.
+    """One controller period of the closed loop for the whole batch, a pure function ``period(carry, row) -> (carry,
+    out)``; the unit the fast path compiles.
 
     Measure, run the controller (its adaptation and filters included), accumulate the metrics, integrate the
     plant over the period in ``n_sub`` steps of ``dt`` with the commands held, count fit-range exits, and check
-    the flight envelope, freezing diverged environments. No host synchronisation and no Python that depends on
-    the data, so that ``torch.compile`` makes one graph of it (:class:`~hsuav_torch._lowering.PrecompiledStep`).
+    the flight envelope, freezing diverged environments. Everything that evolves is in the :class:`PeriodCarry`;
+    the numbers a run may vary (gains, time constants, adaptation gains, uncertainty draws) are tensors of the
+    objects it holds (``plant``, ``ctrl``), read as inputs. No host synchronisation and no Python that depends on
+    the data, so that ``torch.compile`` makes one graph of it, from the first period on
+    (:class:`~hsuav_torch._lowering.PrecompiledStep`).
 
-    Call with the joint state ``s`` (a PlantState), the measured surfaces of the previous period ``u_prev`` (a
-    ControlInput) and one row of :class:`CommandStream`. Returns a dict: ``s`` (next joint state, frozen where
-    diverged), ``u_meas`` (ControlInput), ``new`` (bool [B], diverged in this period), ``reason`` (index into
-    DIVERGENCE_REASONS [B]), ``alarm`` (bool []: an environment diverged or left the fits' range in this period; the
-    period adds its fit-range exits to the plant vehicle's ``validity_exits``, so that a run checks one flag per period
-    on the host) and, by ``outputs``:
+    Call with the carry and one row of :class:`CommandStream`. Returns the next carry (the plant state frozen where
+    diverged) and a dict: ``u_meas`` (ControlInput), ``new`` (bool [B], diverged in this period), ``reason`` (index
+    into DIVERGENCE_REASONS [B]), ``alarm`` (bool []: an environment diverged or left the fits' range in this
+    period, so that a run checks one flag per period on the host) and, by ``outputs``:
 
     * ``"telemetry"``: ``x`` (VehicleState), ``u_cmd`` (ControlInput), ``cmd`` and ``tel`` (the controller's telemetry),
       for an analysis that reads them;
@@ -207,26 +223,26 @@ class ControllerPeriod:
                 n_periods: int, *, dt: float, dtc: float, envelope: Envelope,
                 limits: Mapping[str, tuple[float, float]], params: Mapping[str, Any] | None = None,
                 outputs: str = "telemetry", approximation: bool = True
-                ) -> tuple["ControllerPeriod", PlantState, CommandStream]:
-        """(period, initial joint state, the commands of periods 0 .. n_periods - 1) for a run of ``scenario``
-        that starts with every environment at the nominal trim ``tr``; resets the controller there. ``dt``: s, the
-        plant step; ``dtc``: s, the controller period; ``limits``, ``params``: :class:`CommandStream`'s;
-        ``outputs``: what each period returns (the class's doc); ``approximation``: compute the lumped uncertainty and
-        the approximators' error against it every period."""
+                ) -> tuple["ControllerPeriod", PeriodCarry, CommandStream]:
+        """(period, initial carry, the commands of periods 0 .. n_periods - 1) for a run of ``scenario`` that starts
+        with every environment at the nominal trim ``tr`` and the controller at rest there. ``dt``: s, the plant step;
+        ``dtc``: s, the controller period; ``limits``, ``params``: :class:`CommandStream`'s; ``outputs``: what each
+        period returns (the class's doc); ``approximation``: compute the lumped uncertainty and the approximators'
+        error against it every period."""
         B, dev, dtype = plant.vehicle.batch_size, plant.vehicle.device, plant.vehicle.dtype
         x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
         u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
-        ctrl.reset(x0, u_trim)
         channels = ("alpha", "beta", "mu", "V") if scenario.mode == "attitude" else (
             "gamma", "chi", "alpha", "beta", "mu", "V")
+        loops = ("loop2", "loop3") if scenario.mode == "attitude" else ("loop1", "loop2", "loop3")
         commands = CommandStream(scenario, tr, dtc, n_periods, x0, limits, params)
-        # Fresh [B] components with unit stride (not column views of x0, u_trim): a compiled period's inputs then keep
-        # one layout from the first period on, as its outputs have it, and its tensor guards (strides) always hold.
-        # A clone, not .contiguous(): at B = 1 a column view counts as contiguous but keeps the stride of its row.
-        own = functools.partial(pytree.tree_map, lambda t: t.clone(memory_format=torch.contiguous_format))
-        period = cls(plant, ctrl, StreamingMetrics(channels, B, dev, approximation), envelope, dt, dtc, scenario.mode,
-                     commands.names, own(named(ControlInput, u_trim)), outputs, approximation)
-        return period, own(plant.initial_state(x0, u_trim)), commands
+        metrics = StreamingMetrics(channels, B, dev, approximation, loops)
+        period = cls(plant, ctrl, metrics, envelope, dt, dtc, scenario.mode, commands.names,
+                     own(named(ControlInput, u_trim)), outputs, approximation)
+        carry = PeriodCarry(plant.initial_state(x0, u_trim), named(ControlInput, u_trim),
+                            ctrl.initial_state(x0, u_trim), metrics.initial(),
+                            torch.zeros(B, dtype=torch.int64, device=dev))
+        return period, own(carry), commands
 
     def _sample_layout(self) -> dict[str, tuple[str, ...]]:
         """:attr:`layout`, the signals of a logged sample in the order of the columns of ``sample``: name -> component
@@ -253,49 +269,70 @@ class ControllerPeriod:
         """The logged signals of a period's telemetry (``out`` as :meth:`control` returns it) in one tensor [B, n],
         columns as :attr:`layout` orders them."""
         named_ = {"x": stacked(out["x"]), "u": stacked(out["u_meas"]), "u_cmd": stacked(out["u_cmd"])}
+        weights = out["controller"].weights
         for loop, a in self.ctrl.approx.items():
             if f"weight_norm_{loop}" in self.layout:
-                named_[f"weight_norm_{loop}"] = torch.stack(list(a.weight_norms().values()), -1)
+                named_[f"weight_norm_{loop}"] = torch.stack(list(a.weight_norms(weights[loop]).values()), -1)
         tel, cmd = out["tel"], out["cmd"]
         parts = [named_[k] if k in named_ else cmd[k] if k in cmd else tel[k] for k in self.layout]
         B = parts[0].shape[0]
         return torch.cat([t.reshape(B, -1) for t in parts], -1)
 
-    def control(self, s: PlantState, u_prev: ControlInput, row: Tensor) -> dict[str, Any]:
-        """The controller's half of the period (no plant step): also what the run's last sample does."""
-        x, u_meas = self.plant.split(s)
+    def control(self, carry: PeriodCarry, row: Tensor) -> dict[str, Any]:
+        """The controller's half of the period (no plant step): also what the run's last sample does. Returns the
+        telemetry (as ``outputs="telemetry"``) with the controller's next state (``controller``) and the metrics'
+        accumulators with this period (``metrics``)."""
+        x, u_meas = self.plant.split(carry.s)
         cmd = commands_from_row(self.names, row, self.mode, x.h.shape[0])
-        u_cmd, tel = self.ctrl.step(self.faults.measure(x), u_meas, cmd, self.dtc)
+        state, u_cmd, tel = self.ctrl.step(carry.controller, self.faults.measure(x), u_meas, cmd)
         errs = tracking_errors(x, cmd, tel)
         surfaces = range(3)  # delta_e, delta_a, delta_r
-        self.metrics.update(errs, [u_meas[i] - self.u_trim[i] for i in surfaces],
-                            [(u_meas[i] - u_prev[i]) / self.dtc for i in surfaces], tel["saturated"])
+        acc = self.metrics.update(carry.metrics, errs, [u_meas[i] - self.u_trim[i] for i in surfaces],
+                                  [(u_meas[i] - carry.u_prev[i]) / self.dtc for i in surfaces], tel["saturated"])
         # The theory's quantities: the composite Lyapunov value, and whether each approximator's inputs left the box
         # [-1, 1]^n their scaling and the RBF grids are made for (the approximation set Omega).
-        tel["lyapunov"] = self.ctrl.lyapunov(tel)
-        self.metrics.update_stability(tel["lyapunov"], {
-            loop: small_sum((tel[f"X{loop[-1]}"].abs() > 1.0).to(x.h.dtype), -1) > 0
-            for loop in ("loop1", "loop2", "loop3") if f"X{loop[-1]}" in tel})
+        tel["lyapunov"] = self.ctrl.lyapunov(tel, state)
+        acc = self.metrics.update_stability(acc, tel["lyapunov"], {
+            loop: small_sum((tel[f"X{loop[-1]}"].abs() > 1.0).to(x.h.dtype), -1) > 0 for loop in self.metrics.loops})
         if self.approximation:  # the true lumped uncertainty against the approximators' estimates
             tel["Delta2"], tel["Delta3"] = lumped_uncertainty(self.plant, x, u_meas, tel)
-            self.metrics.update_approximation({"2": (tel["N2"], tel["Delta2"]), "3": (tel["N3"], tel["Delta3"])})
-        return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel}
+            acc = self.metrics.update_approximation(acc, {"2": (tel["N2"], tel["Delta2"]),
+                                                          "3": (tel["N3"], tel["Delta3"])})
+        return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel, "controller": state,
+                "metrics": acc}
 
-    def __call__(self, s: PlantState, u_prev: ControlInput, row: Tensor) -> dict[str, Any]:
-        out = self.control(s, u_prev, row)
-        u_cmd = out["u_cmd"]
-        s_next, exits = s, torch.zeros_like(self.metrics.diverged, dtype=torch.int64)
+    def finish(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
+        """The run's last sample: measured, controlled (the weights adapt once more) and accumulated, not integrated.
+        Returns the final carry and the telemetry (:meth:`control`)."""
+        out = self.control(carry, row)
+        return carry._replace(controller=out["controller"], metrics=out["metrics"]), out
+
+    def __call__(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
+        out = self.control(carry, row)
+        u_cmd, s = out["u_cmd"], carry.s
+        s_next, exits = s, torch.zeros_like(carry.exits)
         for _ in range(self.n_sub):
             s_next, outside = self.plant.advance(s_next, u_cmd, self.dt)
             exits = exits + outside
         div, reason = _divergence(s_next.vehicle, self.envelope)
-        new = div & ~self.metrics.diverged
-        frozen = div | self.metrics.diverged
+        diverged = carry.metrics["diverged"]
+        new = div & ~diverged
+        frozen = div | diverged
         s_next = pytree.tree_map(lambda held, moved: torch.where(frozen, held, moved), s, s_next)
-        self.plant.vehicle.count_exits(exits, warn=False)  # the run warns on the host, from alarm
-        kept = out if self.outputs == "telemetry" else {"u_meas": out["u_meas"]}
+        nxt = PeriodCarry(s_next, out["u_meas"], out["controller"], out["metrics"], carry.exits + exits)
+        kept = {k: out[k] for k in ("x", "u_meas", "u_cmd", "cmd", "tel")} if self.outputs == "telemetry" else {
+            "u_meas": out["u_meas"]}
         if self.outputs == "sample":
             kept["sample"] = self.sample(out)
-        return {**kept, "s": s_next, "new": new, "reason": reason, "alarm": (new | (exits > 0)).any()}
+        return nxt, {**kept, "new": new, "reason": reason, "alarm": (new | (exits > 0)).any()}
 
 
+def own(tree: Any) -> Any:
+    """``tree`` (a pytree of tensors) with every tensor a fresh copy in its own storage, of unit stride where it is a
+    column view (other layouts, e.g. batch-last weights, are kept). A carry made so keeps one layout from the first
+    period on, as a compiled period's outputs have it, so that its tensor guards (strides, which inputs share
+    storage) always hold. A clone, not ``.contiguous()``: at B = 1 a column view counts as contiguous but keeps the
+    stride of its row."""
+    return pytree.tree_map(lambda t: (t.clone(memory_format=torch.contiguous_format) if t.dim() <= 1 else
+                                      t.clone(memory_format=torch.preserve_format)) if isinstance(t, Tensor) else t,
+                           tree)

@@ -58,71 +58,100 @@ def lyapunov_fit(time: Tensor, v: Tensor) -> dict[str, Tensor]:
 
 
 class StreamingMetrics:
-    """RMS and max of tracking errors per channel, control effort and rate, saturation, divergence.
+    """RMS and max of tracking errors per channel, control effort and rate, saturation, divergence, as pure updates of
+    their accumulators (a dict name -> tensor [B], float64: :meth:`initial`; the closed loop carries it).
 
     ``update`` is called once per controller period with errors [B] per channel (rad, or m/s for V),
     surface deflections relative to trim and their rates (rad, rad/s; [B] per surface, or [B, 3]) and the
-    saturation flags [B]. Diverged environments stop accumulating at their divergence time.
+    saturation flags [B]; ``update_stability`` and ``update_approximation`` add the theory's quantities. Each returns
+    the new accumulators. Diverged environments (``acc["diverged"]``, set by :meth:`mark_diverged`) stop
+    accumulating at their divergence time.
+
+    Parameters
+    ----------
+    channels : the tracked channels (names of the errors ``update`` receives).
+    batch_size : B.  device : where the accumulators live.
+    approximation : whether the approximation metrics (|Delta_i|, |N_i - Delta_i|) are accumulated.
+    loops : the loops whose approximation-set exits ``update_stability`` counts.
     """
 
     def __init__(self, channels: tuple[str, ...], batch_size: int, device: torch.device,
-                 approximation: bool = False) -> None:
-        z = lambda: torch.zeros(batch_size, dtype=torch.float64, device=device)  # noqa: E731
-        self.channels = channels
-        # Step i -> sums over the periods of |Delta_i|^2 and |N_i - Delta_i|^2 (update_approximation).
-        self.approximation = {i: (z(), z()) for i in ("2", "3")} if approximation else {}
-        self.lyapunov_max, self.lyapunov_last = z(), z()
-        self.outside = {}  # loop -> periods with the approximator's inputs outside [-1, 1]^n
-        self.sumsq = {c: z() for c in channels}
-        self.maxabs = {c: z() for c in channels}
-        self.effort_sumsq, self.rate_sumsq, self.sat_count, self.count = z(), z(), z(), z()
-        self.diverged = torch.zeros(batch_size, dtype=torch.bool, device=device)
-        self.divergence_time = torch.full((batch_size,), float("nan"), dtype=torch.float64, device=device)
-        self.divergence_reason = torch.full((batch_size,), -1, dtype=torch.long, device=device)
+                 approximation: bool = False, loops: Sequence[str] = ()) -> None:
+        self.channels, self.batch_size, self.device = tuple(channels), batch_size, device
+        self.approximation, self.loops = bool(approximation), tuple(loops)
 
-    def update(self, errors: dict[str, Tensor], effort: Tensor | Sequence[Tensor], rate: Tensor | Sequence[Tensor],
-               saturated: Tensor) -> None:
-        live = (~self.diverged).double()
+    def initial(self) -> dict[str, Tensor]:
+        """The accumulators before the first period: sums of squares and maxima per channel (``sumsq_<c>``,
+        ``maxabs_<c>``), of the effort, rate and saturation, the live periods (``count``), the Lyapunov value's max and
+        last, the approximation-set exits per loop (``outside_<loop>``), per step i = 2, 3 the sums of |Delta_i|^2 and
+        |N_i - Delta_i|^2 (``delta_sumsq_<i>``, ``error_sumsq_<i>``), and the divergence record (``diverged`` bool,
+        ``divergence_time`` s, ``divergence_reason`` index)."""
+        z = lambda: torch.zeros(self.batch_size, dtype=torch.float64, device=self.device)  # noqa: E731
+        acc = {f"{kind}_{c}": z() for c in self.channels for kind in ("sumsq", "maxabs")}
+        acc.update({k: z() for k in ("effort_sumsq", "rate_sumsq", "sat_count", "count", "lyapunov_max",
+                                     "lyapunov_last")})
+        acc.update({f"outside_{loop}": z() for loop in self.loops})
+        if self.approximation:
+            acc.update({f"{kind}_{i}": z() for i in ("2", "3") for kind in ("delta_sumsq", "error_sumsq")})
+        acc["diverged"] = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device)
+        acc["divergence_time"] = torch.full((self.batch_size,), float("nan"), dtype=torch.float64, device=self.device)
+        acc["divergence_reason"] = torch.full((self.batch_size,), -1, dtype=torch.long, device=self.device)
+        return acc
+
+    def update(self, acc: dict[str, Tensor], errors: dict[str, Tensor], effort: Tensor | Sequence[Tensor],
+               rate: Tensor | Sequence[Tensor], saturated: Tensor) -> dict[str, Tensor]:
+        acc = dict(acc)
+        live = (~acc["diverged"]).double()
         for c in self.channels:
             e = errors[c].double().nan_to_num(0.0) * live
-            self.sumsq[c] += e * e
-            self.maxabs[c] = torch.maximum(self.maxabs[c], e.abs())
-        self.effort_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(effort)) * live
-        self.rate_sumsq += add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(rate)) * live
-        self.sat_count += saturated.double() * live
-        self.count += live
+            acc[f"sumsq_{c}"] = acc[f"sumsq_{c}"] + e * e
+            acc[f"maxabs_{c}"] = torch.maximum(acc[f"maxabs_{c}"], e.abs())
+        acc["effort_sumsq"] = acc["effort_sumsq"] + add_all(
+            v.double().nan_to_num(0.0).pow(2) for v in columns(effort)) * live
+        acc["rate_sumsq"] = acc["rate_sumsq"] + add_all(v.double().nan_to_num(0.0).pow(2) for v in columns(rate)) * live
+        acc["sat_count"] = acc["sat_count"] + saturated.double() * live
+        acc["count"] = acc["count"] + live
+        return acc
 
-    def update_approximation(self, steps: dict[str, tuple[Tensor, Tensor]]) -> None:
+    def update_approximation(self, acc: dict[str, Tensor], steps: dict[str, tuple[Tensor, Tensor]]
+                             ) -> dict[str, Tensor]:
         """Accumulate, per step i, |Delta_i|^2 and |N_i - Delta_i|^2 from ``steps``: i -> (N_i, Delta_i), each [B, n]
         (rad/s for step 2, rad/s^2 for step 3)."""
-        live = (~self.diverged).double()
+        acc = dict(acc)
+        live = (~acc["diverged"]).double()
         for i, (n, delta) in steps.items():
             n, delta = n.detach(), delta.detach()  # an observer: never part of a differentiated cost
-            d, e = self.approximation[i]
-            d += small_sum(delta.double().nan_to_num(0.0).pow(2), -1) * live
-            e += small_sum((n - delta).double().nan_to_num(0.0).pow(2), -1) * live
+            acc[f"delta_sumsq_{i}"] = acc[f"delta_sumsq_{i}"] + small_sum(
+                delta.double().nan_to_num(0.0).pow(2), -1) * live
+            acc[f"error_sumsq_{i}"] = acc[f"error_sumsq_{i}"] + small_sum(
+                (n - delta).double().nan_to_num(0.0).pow(2), -1) * live
+        return acc
 
-    def update_stability(self, lyapunov: Tensor, outside: dict[str, Tensor]) -> None:
-        """The composite Lyapunov value [B] of this period, and per loop whether its approximator's scaled inputs lie
-        outside the approximation set [-1, 1]^n (bool [B])."""
-        live = ~self.diverged
+    def update_stability(self, acc: dict[str, Tensor], lyapunov: Tensor, outside: dict[str, Tensor]
+                         ) -> dict[str, Tensor]:
+        """The composite Lyapunov value [B] of this period, and per loop (of ``loops``) whether its approximator's
+        scaled inputs lie outside the approximation set [-1, 1]^n (bool [B])."""
+        acc = dict(acc)
+        live = ~acc["diverged"]
         v = lyapunov.detach().double().nan_to_num(0.0)  # an observer: never part of a differentiated cost
-        self.lyapunov_max = torch.where(live, torch.maximum(self.lyapunov_max, v), self.lyapunov_max)
-        self.lyapunov_last = torch.where(live, v, self.lyapunov_last)
-        for loop, out in outside.items():
-            if loop not in self.outside:
-                self.outside[loop] = torch.zeros_like(self.count)
-            self.outside[loop] += (out & live).double()
+        acc["lyapunov_max"] = torch.where(live, torch.maximum(acc["lyapunov_max"], v), acc["lyapunov_max"])
+        acc["lyapunov_last"] = torch.where(live, v, acc["lyapunov_last"])
+        for loop in self.loops:
+            acc[f"outside_{loop}"] = acc[f"outside_{loop}"] + (outside[loop] & live).double()
+        return acc
 
-    def mark_diverged(self, new: Tensor, t: float, reason: Tensor) -> None:
-        """Record environments ``new`` [B] bool as diverged at time t (s) for ``reason`` [B] (index)."""
-        first = new & ~self.diverged
-        self.divergence_time = torch.where(first, torch.full_like(self.divergence_time, t), self.divergence_time)
-        self.divergence_reason = torch.where(first, reason, self.divergence_reason)
-        self.diverged |= new
+    def mark_diverged(self, acc: dict[str, Tensor], new: Tensor, t: float, reason: Tensor) -> dict[str, Tensor]:
+        """The accumulators with environments ``new`` [B] bool recorded as diverged at time t (s) for ``reason`` [B]
+        (index)."""
+        acc = dict(acc)
+        first = new & ~acc["diverged"]
+        acc["divergence_time"] = torch.where(first, torch.full_like(acc["divergence_time"], t), acc["divergence_time"])
+        acc["divergence_reason"] = torch.where(first, reason, acc["divergence_reason"])
+        acc["diverged"] = acc["diverged"] | new
+        return acc
 
-    def per_env(self) -> dict[str, Tensor]:
-        """Per-environment metrics [B]: ``<channel>_rms_deg``, ``<channel>_max_abs_deg`` (V: m/s),
+    def per_env(self, acc: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Per-environment metrics [B] of the accumulators ``acc``: ``<channel>_rms_deg``, ``<channel>_max_abs_deg`` (V: m/s),
         ``effort_rms_deg``, ``rate_rms_deg_s`` (over the three surfaces), ``saturation_fraction``,
         ``diverged``, ``divergence_time_s``; with the approximation metrics, per step i = 2, 3: ``delta<i>_rms``
         (RMS over time of |Delta_i|, the lumped uncertainty: deg/s for step 2, deg/s^2 for step 3),
@@ -131,22 +160,23 @@ class StreamingMetrics:
         (the composite Lyapunov value, :meth:`~hsuav_torch.control.dsc.DynamicSurfaceController.lyapunov`) and
         ``outside_omega_<loop>`` (the fraction of periods with the loop's scaled approximator inputs outside
         [-1, 1]^n, the set the input scaling and the RBF grids cover)."""
-        n = self.count.clamp(min=1.0)
+        n = acc["count"].clamp(min=1.0)
         out: dict[str, Tensor] = {}
         for c in self.channels:
             k = 1.0 if c == "V" else RAD2DEG
             unit = "" if c == "V" else "_deg"
-            out[f"{c}_rms{unit}"] = torch.sqrt(self.sumsq[c] / n) * k
-            out[f"{c}_max_abs{unit}"] = self.maxabs[c] * k
-        out["effort_rms_deg"] = torch.sqrt(self.effort_sumsq / (3 * n)) * RAD2DEG
-        out["rate_rms_deg_s"] = torch.sqrt(self.rate_sumsq / (3 * n)) * RAD2DEG
-        out["saturation_fraction"] = self.sat_count / n
-        out["diverged"] = self.diverged.double()
-        out["divergence_time_s"] = self.divergence_time
-        out["lyapunov_max"], out["lyapunov_final"] = self.lyapunov_max, self.lyapunov_last
-        for loop, c in self.outside.items():
-            out[f"outside_omega_{loop}"] = c / n
-        for i, (d, e) in self.approximation.items():
+            out[f"{c}_rms{unit}"] = torch.sqrt(acc[f"sumsq_{c}"] / n) * k
+            out[f"{c}_max_abs{unit}"] = acc[f"maxabs_{c}"] * k
+        out["effort_rms_deg"] = torch.sqrt(acc["effort_sumsq"] / (3 * n)) * RAD2DEG
+        out["rate_rms_deg_s"] = torch.sqrt(acc["rate_sumsq"] / (3 * n)) * RAD2DEG
+        out["saturation_fraction"] = acc["sat_count"] / n
+        out["diverged"] = acc["diverged"].double()
+        out["divergence_time_s"] = acc["divergence_time"]
+        out["lyapunov_max"], out["lyapunov_final"] = acc["lyapunov_max"], acc["lyapunov_last"]
+        for loop in self.loops:
+            out[f"outside_omega_{loop}"] = acc[f"outside_{loop}"] / n
+        for i in ("2", "3") if self.approximation else ():
+            d, e = acc[f"delta_sumsq_{i}"], acc[f"error_sumsq_{i}"]
             unit = "deg_s" if i == "2" else "deg_s2"
             out[f"delta{i}_rms_{unit}"] = torch.sqrt(d / n) * RAD2DEG
             out[f"n{i}_error_rms_{unit}"] = torch.sqrt(e / n) * RAD2DEG
