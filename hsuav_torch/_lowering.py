@@ -78,10 +78,11 @@ class PrecompiledStep:
     run of the same structure, in this process and in others.
 
     The whole step is traced once into one graph (``torch.compile(fullgraph=True).aot_compile``) and saved with
-    its guards in ``<cache>/<key>.pt2``; it returns the next carry as new tensors, in the layout (strides) the carry
-    it was given had, so the guards of the next call hold (a carry made by
+    its guards in ``<cache>/<key>.pt2``. It returns the next carry as new tensors, in the layout (strides) of the
+    carry it was given, so that the guards of the next call hold (a carry made by
     :func:`~hsuav_torch.sim.closed_loop.own` starts so). Writing the next carry into the given one in place instead
-    made the period slower (0.34 against 0.20 ms at B = 1) and its compile longer (93 against 59 s), session 13.
+    was slower at B = 1 (0.34 against 0.20 ms per period), as fast at B = 4096 (2.9-3.1 against 3.0 ms) and compiled
+    longer at both (93 against 59 s, 114-126 against 103 s; session 13, docs/performance.md).
     The key digests what decides the graph: the step's structure (every
     attribute reached from it and from the call's arguments, with the layout of each tensor but not its values, and
     every Python number and string by value), the source of the package and of every other module that defines a
@@ -133,6 +134,7 @@ class PrecompiledStep:
         fn = self._IN_PROCESS.get(key)
         if fn is not None and fn.guard_check(self.step, *args):
             return fn, "reused", path
+        _forget_vector_isa()
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         with FileLock(str(path) + ".lock"):
             fn = _load(path, self.options)
@@ -157,6 +159,17 @@ def _call_step(step: Callable, *args: Any) -> Any:
     """What is compiled: one call of the step (the step an argument, so that its state reaches the graph as inputs
     read from the object passed at every call, not as constants of a closure)."""
     return step(*args)
+
+
+def _forget_vector_isa() -> None:
+    """Clear inductor's caches of the CPU's vector instruction sets. inductor fills them the first time it asks, under
+    the options then in force, and keeps them for the process: after a step compiled or loaded with the small-batch
+    options (``cpp.vec_isa_ok=False``), a large-batch step compiled in the same process was built without its
+    vectorised loops (B = 4096: 6.7 against 2.9 ms per period, session 13). Called before every compile and load."""
+    from torch._inductor import cpu_vec_isa
+
+    cpu_vec_isa.valid_vec_isa_list.cache_clear()
+    cpu_vec_isa.VecAMX.__bool__.cache_clear()
 
 
 def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:

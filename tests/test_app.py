@@ -277,3 +277,35 @@ def test_event_file_checksums_are_tensorboards(tmp_path: Path) -> None:
     acc.Reload()
     values = acc.Scalars("x/alpha")
     assert [v.step for v in values] == [s * 100 for s in range(300)] and values[-1].value == 149.5
+
+
+def test_sample_events_are_protobufs_serialisation(tmp_path: Path) -> None:
+    """A logged sample's event, written from the tags' fixed bytes and the values, is byte for byte what protobuf
+    serialises for the same Event (wall time, step, one summary value per tag), at step 0 (left out) and past the
+    steps whose varint takes more bytes; from a run's Sample (its blocks' rows) and from a dict of its signals alike."""
+    import torch
+    from tensorboard.compat.proto.event_pb2 import Event
+    from tensorboard.compat.proto.summary_pb2 import Summary
+
+    import hsuav_torch as H
+    from hsuav_torch.experiment.tensorboard import _SampleEncoding, _tags
+    from hsuav_torch.sim.result import Sample
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.log_dt, cfg.sim.batch_size = 0.02, 0.01, 3
+    samples = []
+    H.simulate(cfg, on_sample=lambda t, s: samples.append(s))
+    sample = samples[-1]
+    assert isinstance(sample, Sample) and len(sample.blocks) == 2 and "W3_env0" in sample
+    encoding = _SampleEncoding(sample)
+    values = encoding.values(sample)
+    assert torch.equal(values, encoding.values(dict(sample.items())))
+    tags = [t for name, (_, comps) in sample.items() for t in _tags(name, comps)]
+    tags += [f"batch/{name}_{comp}/{stat}" for name in encoding.bands for stat in ("p05", "p50", "p95")
+             for comp in sample[name][1]]
+    assert encoding.bands and len(tags) == values.numel()
+    floats = values.to(torch.float32).tolist()
+    for step in (0, 20, 127, 128, 16384, 30_000):
+        expected = Event(wall_time=1765000000.25, step=step, summary=Summary(value=[
+            Summary.Value(tag=tag, simple_value=v) for tag, v in zip(tags, floats)])).SerializeToString()
+        assert encoding.events([(step, 1765000000.25, values)]) == [expected], step

@@ -93,6 +93,46 @@ def test_a_compiled_step_loads_under_the_options_it_was_compiled_with(tmp_path, 
     assert inductor_config.cpp.vec_isa_ok == before  # the options hold while it loads only
 
 
+class _TinyStep:
+    """A step of the fast path's form, step(carry, x) -> (carry, out), small enough to compile in seconds."""
+
+    def __init__(self, batch: int) -> None:
+        self.w = torch.linspace(0.5, 1.5, batch)
+
+    def __call__(self, carry: dict, x: torch.Tensor) -> tuple[dict, dict]:
+        y = carry["y"] * self.w + x
+        return {"y": y}, {"total": y.sum()}
+
+
+def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path) -> None:
+    """inductor keeps which vector instruction sets the CPU has from the first time it asks: asked during a
+    small-batch compile (scalar C++ only), it made a later large-batch compile in the same process scalar too (2.3x
+    slower at B = 4096). The large compile now sees the instruction sets a fresh process sees; and both steps return
+    their next carry, the one given left as it was."""
+    from torch._inductor import cpu_vec_isa
+
+    from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
+
+    def forget() -> None:
+        cpu_vec_isa.valid_vec_isa_list.cache_clear()
+        cpu_vec_isa.VecAMX.__bool__.cache_clear()
+
+    forget()
+    fresh = [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()]
+    forget()  # as in a fresh process: the small compile asks first
+    with torch.no_grad():
+        small = PrecompiledStep(_TinyStep(2), 2, cache_dir=tmp_path)
+        carry = {"y": torch.ones(2)}
+        nxt, out = small(carry, torch.ones(2))
+        assert nxt is not carry and torch.equal(carry["y"], torch.ones(2)) and float(out["total"]) == 4.0
+        large = PrecompiledStep(_TinyStep(SMALL_BATCH), SMALL_BATCH, cache_dir=tmp_path)
+        carry = {"y": torch.ones(SMALL_BATCH)}
+        nxt, _ = large(carry, torch.ones(SMALL_BATCH))
+        assert torch.equal(nxt["y"], torch.linspace(0.5, 1.5, SMALL_BATCH) + 1.0)
+        assert torch.equal(carry["y"], torch.ones(SMALL_BATCH))
+    assert [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()] == fresh
+
+
 def test_structure_key_ignores_values_and_follows_structure() -> None:
     """The name of a compiled period's file: the same for other seeds, gains, uncertainty ranges and grid points
     (values the graph reads from tensors), another for another approximator, batch size or controller limit."""

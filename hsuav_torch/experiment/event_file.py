@@ -136,7 +136,11 @@ class EventFile:
 
     def add_event(self, event: Event) -> None:
         """Append ``event`` (written as one record at the next :meth:`flush`)."""
-        self._pending.append(event.SerializeToString())
+        self.add_serialized(event.SerializeToString())
+
+    def add_serialized(self, data: bytes) -> None:
+        """Append a serialised ``Event`` (written as one record at the next :meth:`flush`)."""
+        self._pending.append(data)
 
     def flush(self) -> None:
         """Write the pending events, each as a TFRecord (length, its masked CRC-32C, data, its masked CRC-32C)."""

@@ -24,7 +24,7 @@ from torch import Tensor
 from ..approximators import APPROXIMATOR_PARAMETERS
 from ..control.dsc import CONTROLLER_PARAMETERS, LOOP_OUTPUTS
 from ..errors import ConfigError
-from ..sim.result import SimResult
+from ..sim.result import Sample, SimResult
 from .instantiate import approximator_arguments
 
 __all__ = ["ParameterGrid", "parameter_grid", "grid_keys", "flatten_grid", "point_config", "point_signals",
@@ -174,7 +174,10 @@ def point_config(cfg, point: dict[str, float]):
 
 def point_signals(signals: dict[str, tuple[Tensor, tuple[str, ...]]], grid: ParameterGrid, g: int
                   ) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
-    """Point ``g``'s part of one logged sample (name -> (values [G B, n] or [G, n], component names))."""
+    """Point ``g``'s part of one logged sample (name -> (values [G B, n] or [G, n], component names)); of a
+    :class:`~hsuav_torch.sim.result.Sample`, a Sample of the point's rows of its blocks."""
+    if isinstance(signals, Sample):
+        return signals.rows(lambda n: grid.rows(n, g))
     return {k: (v[grid.rows(v.shape[0], g)], comps) for k, (v, comps) in signals.items()}
 
 

@@ -5,7 +5,6 @@ and interruption."""
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import math
 import threading
@@ -18,14 +17,14 @@ from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
 from .._lowering import PrecompiledStep
-from ..control.dsc import ControllerState, DynamicSurfaceController
+from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..sim.closed_loop import ControllerPeriod, own
 from ..sim.faults import Faults
 from ..sim.feasibility import Feasibility, screen
 from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
 from ..sim.plant import ActuatedPlant
-from ..sim.result import Layout, SignalRecorder, SimResult, split
+from ..sim.result import Sample, SignalRecorder, SimResult
 from ..sim.scenarios import check_commands
 from ..vehicle import ActuatorParams, WingedCone, trim
 from ..vehicle.state import STATE_NAMES, stacked
@@ -187,13 +186,14 @@ def command_limits(cfg: ExperimentConfig) -> dict[str, tuple[float, float]]:
 
 
 def controller_period(cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
-                      n_periods: int, outputs: str = "telemetry") -> tuple[ControllerPeriod, Any, Any]:
-    """(period, initial joint state, commands) of :meth:`ControllerPeriod.at_trim` for the objects :func:`build`
-    made of ``cfg``, with its steps, envelope and command limits."""
+                      n_periods: int, outputs: str = "telemetry", point_size: int | None = None
+                      ) -> tuple[ControllerPeriod, Any, Any]:
+    """(period, initial carry, commands) of :meth:`ControllerPeriod.at_trim` for the objects :func:`build` made of
+    ``cfg``, with its steps, envelope and command limits."""
     return ControllerPeriod.at_trim(plant, ctrl, scenario, tr, n_periods, dt=cfg.sim.dt, dtc=cfg.controller.dt,
                                     envelope=cfg.sim.envelope, limits=command_limits(cfg),
                                     params=cfg.scenario.params, outputs=outputs,
-                                    approximation=cfg.sim.approximation_metrics)
+                                    approximation=cfg.sim.approximation_metrics, point_size=point_size)
 
 
 def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
@@ -209,8 +209,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         command-line app sets it from SIGINT/SIGTERM handlers, so that a signal never interrupts the run halfway
         through an operation.
     on_sample : optional callable (t [s], signals) called at every logged sample while the run goes, with
-        ``signals`` the sample as recorded: name -> (Tensor [B, n], component names); the app streams it to
-        TensorBoard.
+        ``signals`` the sample as recorded, a :class:`~hsuav_torch.sim.result.Sample`: a mapping name -> (Tensor
+        [B, n], component names) that also holds its blocks; the app streams it to TensorBoard.
     on_screen : optional callable (feasible: bool Tensor [B]) called once the feasibility screen has run (the pruning
         averages its bound over the feasible environments, as the objective does).
 
@@ -243,7 +243,8 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
     period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1,
-                                             outputs="state" if rec is None else "sample")
+                                             outputs="state" if rec is None else "sample",
+                                             point_size=cfg.sim.batch_size)
     mode = compile_mode(cfg.sim.compile)
     fast = PrecompiledStep(period, B) if mode != "never" else None
     run_period = period
@@ -281,10 +282,14 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
                 if rec is not None and k % every == 0:
-                    blocks = _record(rec, t, period.sample(out) if last else out["sample"], period.layout,
-                                     ctrl, carry.controller, cfg.sim.batch_size)
+                    if last:
+                        logged = (period.sample(out),
+                                  period.weights_sample(carry.controller) if period.weight_layout else None)
+                    else:
+                        logged = (out["sample"], out.get("weights"))
+                    sample = _record(rec, t, period, *logged)
                     if on_sample is not None:
-                        on_sample(t, {name: signal for block in blocks for name, signal in split(*block).items()})
+                        on_sample(t, sample)
                 if last:
                     break
                 if bool(out["alarm"]):  # one host check per period: a divergence or a fit-range exit
@@ -386,29 +391,11 @@ def _divergence_record(vehicle: WingedCone, ids: Sequence[int], grid: ParameterG
     return record
 
 
-def _record(rec: SignalRecorder, t: float, sample: Tensor, layout: Layout, ctrl: DynamicSurfaceController,
-            state: ControllerState, point_size: int) -> list[tuple[Tensor, Layout]]:
-    """Record one sample of every logged signal, in two blocks: the period's ``sample`` [B, n] (columns as ``layout``,
-    :attr:`ControllerPeriod.layout`) and the approximators' adapted tensors [G, k] (of the controller's ``state``) of
-    the first environment of each block of ``point_size`` (each grid point's environment 0). Returns the blocks,
-    (tensor, layout) each."""
-    weights, weight_layout = [], {}
-    # Every adapted tensor of environment 0 (of each grid point), per loop: W3_env0 is the paper's Fig. 7.
-    for i, (loop, a) in enumerate(ctrl.approx.items(), start=1):
-        if loop == "loop1" and "z1" not in layout:
-            continue  # step 1 exists in flight-path mode only
-        for name in a._gains():
-            w = state.weights[loop][name]
-            w = a._deviation(name, w) if name in ("C", "Wd") else w
-            w0 = w[::point_size].reshape(-1, w.shape[1], w[0].numel() // w.shape[1])
-            weights.append(w0.flatten(1))
-            weight_layout[f"{name}{i}_env0"] = _weight_components(name, w0.shape[1], w0.shape[2])
-    blocks = [(sample, layout)] + ([(torch.cat(weights, -1), weight_layout)] if weights else [])
+def _record(rec: SignalRecorder, t: float, period: ControllerPeriod, sample: Tensor, weights: Tensor | None
+            ) -> Sample:
+    """Record one sample of every logged signal, in two blocks: the period's ``sample`` [B, n] (columns as
+    :attr:`ControllerPeriod.layout`) and ``weights`` [G, k], the approximators' adapted tensors of each grid point's
+    environment 0 (:attr:`ControllerPeriod.weight_layout`; None without adapted tensors). Returns the sample."""
+    blocks = [(sample, period.layout)] + ([(weights, period.weight_layout)] if weights is not None else [])
     rec.record(t, *blocks)
-    return blocks
-
-
-@functools.lru_cache(maxsize=None)
-def _weight_components(name: str, rows: int, cols: int) -> tuple[str, ...]:
-    """The component names of an adapted tensor ``name`` [rows, cols]: ``<name lowercased><row>_<col>``."""
-    return tuple(f"{name.lower()}{r}_{c}" for r in range(rows) for c in range(cols))
+    return Sample(blocks)

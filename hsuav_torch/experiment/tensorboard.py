@@ -7,16 +7,16 @@ import re
 import struct
 import time
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import matplotlib.pyplot as plt
 import torch
-from tensorboard.compat.proto.summary_pb2 import Summary
 from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 from torch.utils.tensorboard.writer import FileWriter
 
-from ..sim.result import SimResult, signal_units
+from ..sim.result import Sample, SimResult, signal_units
 from .event_file import EventFile
 
 __all__ = ["TensorBoardLogger"]
@@ -120,13 +120,14 @@ def _varint(n: int) -> bytes:
 
 
 class _SampleEncoding:
-    """The scalars of a logged sample as one serialised ``Summary``: every tag's bytes are fixed for a run, so a sample
-    is its values (environment 0's components in the logged units, then the batch percentiles of the errors) packed
-    between them with one ``struct.pack``. The same bytes as a ``Summary`` of ``Summary.Value(tag, simple_value)``
-    entries in that order (protobuf's encoding: a Value is field 1 of Summary, its tag field 1, simple_value field 2,
-    a 32-bit float)."""
+    """The scalars of a logged sample as one serialised ``Event`` holding a ``Summary``: every tag's bytes are fixed
+    for a run, so a sample is its values (environment 0's components in the logged units, then the batch percentiles
+    of the errors) packed between them with one ``struct.pack``. The same bytes as torch's ``add_summary`` of a
+    ``Summary`` of ``Summary.Value(tag, simple_value)`` entries in that order (protobuf's encoding: a Value is field
+    1 of Summary, its tag field 1, simple_value field 2, a 32-bit float; the Event's wall_time is field 1, a double,
+    its step field 2, a varint left out when 0, its summary field 5)."""
 
-    def __init__(self, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
+    def __init__(self, signals: Mapping[str, tuple[Tensor, tuple[str, ...]]]) -> None:
         self.names = tuple(signals)
         self.bands = tuple(n for n in _BANDS if n in signals and signals[n][0].shape[0] > 1)
         tags = [t for name, (_, comps) in signals.items() for t in _tags(name, comps)]
@@ -141,15 +142,28 @@ class _SampleEncoding:
         self.prefixes = prefixes
         self.format = "<" + "".join(f"{len(p)}sf" for p in prefixes)
 
-    def summary(self, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> Summary:
-        """The sample's ``Summary`` (one value per tag)."""
-        first = torch.cat([value[0] for value, _ in signals.values()]).to(torch.float64).cpu()  # [B, n] each
-        parts = [first * self.scale]
+    def values(self, signals: Mapping[str, tuple[Tensor, tuple[str, ...]]]) -> Tensor:
+        """The sample's values [m] (float64, on the signals' device), in the order of the tags. A
+        :class:`~hsuav_torch.sim.result.Sample` gives environment 0's row of each of its blocks."""
+        if isinstance(signals, Sample):
+            first = torch.cat([value[0] for value, _ in signals.blocks])
+        else:
+            first = torch.cat([value[0] for value, _ in signals.values()])
+        parts = [first.to(torch.float64) * self.scale.to(first.device)]
         for name in self.bands:  # rows p05, p50, p95, components along them
             v = signals[name][0].double()
-            parts.append(torch.quantile(v * (180.0 / math.pi), _QUANTILES.to(v.device), dim=0).cpu().flatten())
-        values = torch.cat(parts).to(torch.float32).tolist()  # float32 as the field: out-of-range values become inf
-        return Summary.FromString(struct.pack(self.format, *(x for pair in zip(self.prefixes, values) for x in pair)))
+            parts.append(torch.quantile(v * (180.0 / math.pi), _QUANTILES.to(v.device), dim=0).flatten())
+        return torch.cat(parts)
+
+    def events(self, samples: Sequence[tuple[int, float, Tensor]]) -> list[bytes]:
+        """Serialised events of ``samples`` (step, wall time [s], values [m]), their values taken together."""
+        rows = torch.stack([v for _, _, v in samples]).to(torch.float32).cpu().tolist()  # out of range: inf
+        out = []
+        for (step, wall, _), values in zip(samples, rows):
+            summary = struct.pack(self.format, *(x for pair in zip(self.prefixes, values) for x in pair))
+            head = b"\x09" + struct.pack("<d", wall) + (b"\x10" + _varint(step) if step else b"")
+            out.append(head + b"\x2a" + _varint(len(summary)) + summary)
+        return out
 
 
 class _FileWriter(FileWriter):
@@ -191,10 +205,12 @@ class TensorBoardLogger:
         self.flush_s, self._flushed = flush_s, time.monotonic()
         self._layout_written = False
         self._sample: _SampleEncoding | None = None
+        self._pending: list[tuple[int, float, Tensor]] = []  # samples not yet encoded: (step, wall time, values)
 
-    def log_sample(self, t: float, signals: dict[str, tuple[Tensor, tuple[str, ...]]]) -> None:
+    def log_sample(self, t: float, signals: Mapping[str, tuple[Tensor, tuple[str, ...]]]) -> None:
         """One logged sample at time ``t`` (s): ``signals`` maps a name to (values [B, n], component names), as the
-        simulation records them. Writes environment 0's components and the batch percentiles of the errors."""
+        simulation records them (a :class:`~hsuav_torch.sim.result.Sample`, or a dict). Writes environment 0's
+        components and the batch percentiles of the errors."""
         step = round(t * 1000.0)
         if not self.weight_elements:  # the adapted tensors then appear as histograms and norms only
             signals = {k: v for k, v in signals.items() if not _WEIGHTS.match(k)}
@@ -203,13 +219,24 @@ class TensorBoardLogger:
             self._layout_written = True
         # Every scalar of the sample in one event (what add_scalar writes, one summary value per tag, but ~170 values
         # per sample as one event instead of ~170 events), encoded from the tags' bytes (fixed per run) and the values
-        # gathered in one tensor: no Python object per value.
+        # gathered in one tensor: no Python object per value. The values are kept and the samples since the last
+        # flush encoded together at the next one.
         if self._sample is None or self._sample.names != tuple(signals):
+            self._encode_pending()
             self._sample = _SampleEncoding(signals)
-        self.writer._get_file_writer().add_summary(self._sample.summary(signals), step)
+        self._pending.append((step, time.time(), self._sample.values(signals)))
         if time.monotonic() - self._flushed >= self.flush_s:
+            self._encode_pending()
             self.writer.flush()
             self._flushed = time.monotonic()
+
+    def _encode_pending(self) -> None:
+        """Write the samples not yet encoded to the event file."""
+        if self._pending:
+            events = self.writer._get_file_writer().event_writer
+            for data in self._sample.events(self._pending):
+                events.add_serialized(data)
+            self._pending = []
 
     def log_signals(self, result: SimResult) -> None:
         """Every logged sample of a finished ``result``, as :meth:`log_sample` writes them during a run."""
@@ -262,5 +289,6 @@ class TensorBoardLogger:
 
     def close(self) -> None:
         """Flush and close the event file."""
+        self._encode_pending()
         self.writer.flush()
         self.writer.close()

@@ -197,8 +197,9 @@ class ControllerPeriod:
 
     * ``"telemetry"``: ``x`` (VehicleState), ``u_cmd`` (ControlInput), ``cmd`` and ``tel`` (the controller's telemetry),
       for an analysis that reads them;
-    * ``"sample"``: ``sample``, the signals a run logs in one tensor [B, n] (:attr:`layout` names its columns): what a
-      run that logs trajectories records. One output instead of ~40, so that a compiled
+    * ``"sample"``: ``sample``, the signals a run logs in one tensor [B, n] (:attr:`layout` names its columns), and
+      ``weights``, the adapted tensors of each grid point's first environment [G, k] (:attr:`weight_layout`): what a
+      run that logs trajectories records. Two outputs instead of ~40, so that a compiled
       period costs about what it costs without (the output tensors and their Python objects cost more than computing
       them: 0.248 against 0.193 ms per period at B = 1 with the ~40, 0.201 with the one);
     * ``"state"``: nothing more (a run without trajectory logging).
@@ -208,13 +209,15 @@ class ControllerPeriod:
 
     def __init__(self, plant: ActuatedPlant, ctrl: DynamicSurfaceController, metrics: StreamingMetrics,
                  envelope: Envelope, dt: float, dtc: float, mode: str, names: tuple[str, ...], u_trim: ControlInput,
-                 outputs: str = "telemetry", approximation: bool = True) -> None:
+                 outputs: str = "telemetry", approximation: bool = True, point_size: int | None = None) -> None:
         if outputs not in self.OUTPUTS:
             raise ValueError(f"outputs={outputs!r}: expected one of {self.OUTPUTS}")
         self.plant, self.ctrl, self.metrics, self.faults = plant, ctrl, metrics, plant.faults
         self.mode, self.names, self.u_trim, self.outputs = mode, names, u_trim, outputs
         self.approximation = approximation
+        self.point_size = point_size or plant.vehicle.batch_size
         self.layout = self._sample_layout()
+        self.weight_layout = self._weight_layout()
         self.envelope, self.dt, self.dtc = envelope, dt, dtc
         self.n_sub = round(self.dtc / self.dt)
 
@@ -222,13 +225,14 @@ class ControllerPeriod:
     def at_trim(cls, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario: Scenario, tr: TrimResult,
                 n_periods: int, *, dt: float, dtc: float, envelope: Envelope,
                 limits: Mapping[str, tuple[float, float]], params: Mapping[str, Any] | None = None,
-                outputs: str = "telemetry", approximation: bool = True
+                outputs: str = "telemetry", approximation: bool = True, point_size: int | None = None
                 ) -> tuple["ControllerPeriod", PeriodCarry, CommandStream]:
         """(period, initial carry, the commands of periods 0 .. n_periods - 1) for a run of ``scenario`` that starts
         with every environment at the nominal trim ``tr`` and the controller at rest there. ``dt``: s, the plant step;
         ``dtc``: s, the controller period; ``limits``, ``params``: :class:`CommandStream`'s; ``outputs``: what each
         period returns (the class's doc); ``approximation``: compute the lumped uncertainty and the approximators'
-        error against it every period."""
+        error against it every period; ``point_size``: environments per grid point (default: the batch), whose first
+        environment's adapted tensors a logged sample holds."""
         B, dev, dtype = plant.vehicle.batch_size, plant.vehicle.device, plant.vehicle.dtype
         x0 = tr.x.to(dev, dtype).expand(B, 12).contiguous()
         u_trim = tr.u.to(dev, dtype).expand(B, 4).contiguous()
@@ -238,7 +242,7 @@ class ControllerPeriod:
         commands = CommandStream(scenario, tr, dtc, n_periods, x0, limits, params)
         metrics = StreamingMetrics(channels, B, dev, approximation, loops)
         period = cls(plant, ctrl, metrics, envelope, dt, dtc, scenario.mode, commands.names,
-                     own(named(ControlInput, u_trim)), outputs, approximation)
+                     own(named(ControlInput, u_trim)), outputs, approximation, point_size)
         carry = PeriodCarry(plant.initial_state(x0, u_trim), named(ControlInput, u_trim),
                             ctrl.initial_state(x0, u_trim), metrics.initial(),
                             torch.zeros(B, dtype=torch.int64, device=dev))
@@ -264,6 +268,30 @@ class ControllerPeriod:
             if a._gains():
                 layout[f"weight_norm_{loop}"] = tuple(a._gains())
         return layout
+
+    def _weight_layout(self) -> dict[str, tuple[str, ...]]:
+        """:attr:`weight_layout`, the columns of :meth:`weights_sample`: ``<tensor><step>_env0`` -> ``<tensor
+        lowercased><row>_<col>`` (every adapted tensor of each approximator, a matrix [rows, cols] per environment;
+        step 1's in flight-path mode only). W3_env0 is the paper's Fig. 7."""
+        layout = {}
+        for i, (loop, a) in enumerate(self.ctrl.approx.items(), start=1):
+            if loop == "loop1" and self.mode == "attitude":
+                continue
+            for name, w in a.adapted().items():
+                rows, cols = w.shape[1], w[0].numel() // w.shape[1]
+                layout[f"{name}{i}_env0"] = tuple(f"{name.lower()}{r}_{c}" for r in range(rows) for c in range(cols))
+        return layout
+
+    def weights_sample(self, state: ControllerState) -> Tensor:
+        """The adapted tensors of the controller's ``state`` for the first environment of each grid point, in one
+        tensor [G, k] (columns as :attr:`weight_layout`; centres and widths as their change from the initial ones)."""
+        parts = []
+        for i, (loop, a) in enumerate(self.ctrl.approx.items(), start=1):
+            for name, w in state.weights[loop].items():
+                if f"{name}{i}_env0" in self.weight_layout:
+                    w = a._deviation(name, w) if name in ("C", "Wd") else w
+                    parts.append(w[::self.point_size].reshape(w.shape[0] // self.point_size, -1))
+        return torch.cat(parts, -1)
 
     def sample(self, out: dict[str, Any]) -> Tensor:
         """The logged signals of a period's telemetry (``out`` as :meth:`control` returns it) in one tensor [B, n],
@@ -324,6 +352,8 @@ class ControllerPeriod:
             "u_meas": out["u_meas"]}
         if self.outputs == "sample":
             kept["sample"] = self.sample(out)
+            if self.weight_layout:
+                kept["weights"] = self.weights_sample(out["controller"])
         return nxt, {**kept, "new": new, "reason": reason, "alarm": (new | (exits > 0)).any()}
 
 

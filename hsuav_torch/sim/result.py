@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import torch
 from torch import Tensor
 
 from ..vehicle.dynamics import INPUT_NAMES, STATE_NAMES
 
-__all__ = ["SimResult", "SignalRecorder", "Layout", "signal_units", "columns_of", "split"]
+__all__ = ["SimResult", "SignalRecorder", "Sample", "Layout", "signal_units", "columns_of", "split"]
 
 _STATE_UNITS = dict(zip(STATE_NAMES, ("m", "m", "m", "m/s", "rad", "rad", "rad", "rad", "rad", "rad/s", "rad/s",
                                       "rad/s")))
@@ -115,3 +115,32 @@ def columns_of(layout: Layout) -> dict[str, tuple[int, int]]:
 def split(block: Tensor, layout: Layout) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
     """The signals of ``block`` [N, n]: name -> (view [N, k], component names)."""
     return {name: (block[:, a:b], layout[name]) for name, (a, b) in columns_of(layout).items()}
+
+
+class Sample(Mapping):
+    """One logged sample as a run records it: ``blocks``, each (tensor [N, n], layout), and, as a read-only mapping,
+    its signals name -> (view [N, k], component names), in the blocks' column order. The views are made when a
+    signal is first read, so that a consumer that reads whole blocks (the TensorBoard logger: environment 0's row
+    of each) makes none."""
+
+    def __init__(self, blocks: Sequence[tuple[Tensor, Layout]]) -> None:
+        self.blocks = tuple(blocks)
+        self._signals: dict[str, tuple[Tensor, tuple[str, ...]]] | None = None
+
+    def _split(self) -> dict[str, tuple[Tensor, tuple[str, ...]]]:
+        if self._signals is None:
+            self._signals = {name: signal for block in self.blocks for name, signal in split(*block).items()}
+        return self._signals
+
+    def __getitem__(self, name: str) -> tuple[Tensor, tuple[str, ...]]:
+        return self._split()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return (name for _, layout in self.blocks for name in layout)
+
+    def __len__(self) -> int:
+        return sum(len(layout) for _, layout in self.blocks)
+
+    def rows(self, index: Callable[[int], Any]) -> "Sample":
+        """The sample of the rows ``index(N)`` of each block of N rows (e.g. one grid point's)."""
+        return Sample([(value[index(value.shape[0])], layout) for value, layout in self.blocks])
