@@ -224,13 +224,10 @@ def _rollout(cfg, leaves: Mapping[str, Tensor], channels: Sequence[str], window:
     n = round(cfg.sim.duration / dtc)
     # After the copies: the initial state discretises the filters from the buffers as they now are.
     period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
-    faults = plant.faults
     sums = _Sums(channels)
     for k in range(n + 1):  # as simulate's loop (hsuav_torch/experiment/simulation.py), without logging
         t = k * dtc
-        faults.update(t, carry.s.actuators[:3])
-        carry = carry._replace(s=plant.hold_stuck(carry.s))
-        vehicle.disturbance = faults.disturbance(t)
+        carry = period.prepare(carry, t)
         last = k == n
         live = ~carry.metrics["diverged"]
         u_prev = carry.u_prev
@@ -301,9 +298,9 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
             sums, period, carry = _rollout(cfg, leaves, channels, None, None, on_period if not grad else None)
             _, per_env = finish(sums.terms(), sums, carry)
             if not grad:
-                return GradientResult(float(per_env.mean()), {}, values, per_env, period.metrics.per_env(carry.metrics), n,
-                                      cfg.sim.duration, None, time.perf_counter() - t0, 0.0,
-                                      time.perf_counter() - start)
+                return GradientResult(float(per_env.mean()), {}, values, per_env,
+                                      period.metrics.per_env(carry.metrics), n, cfg.sim.duration, None,
+                                      time.perf_counter() - t0, 0.0, time.perf_counter() - start)
         # d cost / d sums at the final sums: what each window's sums are backpropagated with.
         finals = [t.detach().clone().requires_grad_(True) for t in sums.terms()]
         with torch.enable_grad():
@@ -336,8 +333,9 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     grads = {k: (v.grad if v.grad is not None else torch.zeros_like(v)).detach() for k, v in leaves.items()}
     grads = {k: torch.where(torch.isfinite(g), g, torch.full_like(g, math.nan)) for k, g in grads.items()}
     per_env = per_env.detach()
-    return GradientResult(float(per_env.mean()), grads, values, per_env, _detach(period.metrics.per_env(carry.metrics)), n,
-                          cfg.sim.duration, window, forward_s, backward_s, time.perf_counter() - start)
+    return GradientResult(float(per_env.mean()), grads, values, per_env,
+                          _detach(period.metrics.per_env(carry.metrics)), n, cfg.sim.duration, window, forward_s,
+                          backward_s, time.perf_counter() - start)
 
 
 # --- the tuner ------------------------------------------------------------------------------------------------------

@@ -236,7 +236,6 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         on_screen(screened["feasibility"].feasible)
     ids = env_ids(cfg)
     grid = parameter_grid(cfg)
-    faults = plant.faults
     B, dtc = vehicle.batch_size, cfg.controller.dt
     duration = run_duration(cfg)
     n_ctrl = round(duration / dtc)
@@ -261,17 +260,14 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if k and stop is not None and stop.is_set():
                     raise KeyboardInterrupt("stop requested")
                 t = k * dtc
-                faults.update(t, carry.s.actuators[:3])
-                held = plant.hold_stuck(carry.s)
-                if held is not carry.s:
-                    carry = carry._replace(s=own(held))
-                vehicle.disturbance = faults.disturbance(t)
+                carry = period.prepare(carry, t)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
                 if k == 1:
                     eager_from = time.perf_counter()
                 if fast is not None and run_period is period and k in (0, AUTO_DECIDE_AT) and not last:
                     eager_s = (time.perf_counter() - eager_from) / max(k - 1, 1) if k else 0.0
-                    carry = own(carry)  # one layout, no shared storage: the compiled period's guards then hold
+                    if k:  # after eager periods: one layout, no shared storage (at_trim's carry has them)
+                        carry = own(carry)
                     if _fast_path_pays(mode, fast, (carry, table[k]), k, n_ctrl, eager_s):
                         run_period = fast
                 if last:
@@ -282,12 +278,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
                 if rec is not None and k % every == 0:
-                    if last:
-                        logged = (period.sample(out),
-                                  period.weights_sample(carry.controller) if period.weight_layout else None)
-                    else:
-                        logged = (out["sample"], out.get("weights"))
-                    sample = _record(rec, t, period, *logged)
+                    sample = _record(rec, t, period, out["sample"], out.get("weights"))
                     if on_sample is not None:
                         on_sample(t, sample)
                 if last:

@@ -25,8 +25,8 @@ from .metrics import StreamingMetrics
 from .plant import ActuatedPlant, PlantState
 from .scenarios import Scenario
 
-__all__ = ["ControllerPeriod", "PeriodCarry", "own", "CommandStream", "Envelope", "command_table", "commands_from_row", "lumped_uncertainty",
-           "tracking_errors"]
+__all__ = ["ControllerPeriod", "PeriodCarry", "own", "CommandStream", "Envelope", "command_table", "commands_from_row",
+           "lumped_uncertainty", "tracking_errors"]
 
 
 @dataclass
@@ -190,13 +190,13 @@ class ControllerPeriod:
     the data, so that ``torch.compile`` makes one graph of it, from the first period on
     (:class:`~hsuav_torch._lowering.PrecompiledStep`).
 
-    Call with the carry and one row of :class:`CommandStream`. Returns the next carry (the plant state frozen where
-    diverged) and a dict: ``u_meas`` (ControlInput), ``new`` (bool [B], diverged in this period), ``reason`` (index
-    into DIVERGENCE_REASONS [B]), ``alarm`` (bool []: an environment diverged or left the fits' range in this
-    period, so that a run checks one flag per period on the host) and, by ``outputs``:
+    Call with the carry and one row of :class:`CommandStream`, after :meth:`prepare` (the host's part of the period).
+    Returns the next carry (the plant state frozen where diverged) and a dict: ``new`` (bool [B], diverged in this
+    period), ``reason`` (index into DIVERGENCE_REASONS [B]), ``alarm`` (bool []: an environment diverged or left the
+    fits' range in this period, so that a run checks one flag per period on the host) and, by ``outputs``:
 
-    * ``"telemetry"``: ``x`` (VehicleState), ``u_cmd`` (ControlInput), ``cmd`` and ``tel`` (the controller's telemetry),
-      for an analysis that reads them;
+    * ``"telemetry"``: ``x`` (VehicleState), ``u_meas``, ``u_cmd`` (ControlInput), ``cmd`` and ``tel`` (the
+      controller's telemetry), for an analysis that reads them;
     * ``"sample"``: ``sample``, the signals a run logs in one tensor [B, n] (:attr:`layout` names its columns), and
       ``weights``, the adapted tensors of each grid point's first environment [G, k] (:attr:`weight_layout`): what a
       run that logs trajectories records. Two outputs instead of ~40, so that a compiled
@@ -329,10 +329,28 @@ class ControllerPeriod:
         return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel, "controller": state,
                 "metrics": acc}
 
+    def _logged(self, out: dict[str, Any]) -> dict[str, Tensor]:
+        """What ``outputs="sample"`` returns of a period's telemetry: ``sample`` and, with adapted tensors,
+        ``weights``."""
+        logged = {"sample": self.sample(out)}
+        if self.weight_layout:
+            logged["weights"] = self.weights_sample(out["controller"])
+        return logged
+
+    def prepare(self, carry: PeriodCarry, t: float) -> PeriodCarry:
+        """The host's part of the period at ``t`` (s), before it is called: the actuator faults at their onset, stuck
+        surfaces held where they stuck, the moment disturbance at ``t``. Returns the carry to call it with."""
+        self.faults.update(t, carry.s.actuators[:3])
+        held = self.plant.hold_stuck(carry.s)
+        self.plant.vehicle.disturbance = self.faults.disturbance(t)
+        return carry if held is carry.s else carry._replace(s=held)
+
     def finish(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
         """The run's last sample: measured, controlled (the weights adapt once more) and accumulated, not integrated.
-        Returns the final carry and the telemetry (:meth:`control`)."""
+        Returns the final carry and the telemetry (:meth:`control`), with what ``outputs="sample"`` logs."""
         out = self.control(carry, row)
+        if self.outputs == "sample":
+            out.update(self._logged(out))
         return carry._replace(controller=out["controller"], metrics=out["metrics"]), out
 
     def __call__(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
@@ -348,12 +366,10 @@ class ControllerPeriod:
         frozen = div | diverged
         s_next = pytree.tree_map(lambda held, moved: torch.where(frozen, held, moved), s, s_next)
         nxt = PeriodCarry(s_next, out["u_meas"], out["controller"], out["metrics"], carry.exits + exits)
-        kept = {k: out[k] for k in ("x", "u_meas", "u_cmd", "cmd", "tel")} if self.outputs == "telemetry" else {
-            "u_meas": out["u_meas"]}
-        if self.outputs == "sample":
-            kept["sample"] = self.sample(out)
-            if self.weight_layout:
-                kept["weights"] = self.weights_sample(out["controller"])
+        if self.outputs == "telemetry":
+            kept = {k: out[k] for k in ("x", "u_meas", "u_cmd", "cmd", "tel")}
+        else:
+            kept = self._logged(out) if self.outputs == "sample" else {}
         return nxt, {**kept, "new": new, "reason": reason, "alarm": (new | (exits > 0)).any()}
 
 

@@ -76,7 +76,7 @@ class ActuatedPlant:
         f = self.faults
         if f is None or f.stuck_index is None or not bool(f.stuck.any()):
             return s
-        surfaces = torch.where(f.stuck, f.stuck_position, torch.stack(s.actuators[:3], -1)).unbind(-1)
+        surfaces = (torch.where(f.stuck[:, j], f.stuck_position[:, j], s.actuators[j]) for j in range(3))
         return PlantState(s.vehicle, ActuatorState(*surfaces, *s.actuators[3:]))
 
     def advance(self, s: PlantState, uc: ControlInput, dt: float) -> tuple[PlantState, Tensor]:
