@@ -13,6 +13,8 @@ inductor fuses into the period's loops over the batch:
 * :func:`small_sum`: sums over a few entries as additions (as reductions inductor parallelised the MLP's 8 hidden
   units with an OpenMP barrier per environment: 15 ms of a 17 ms controller step at B = 4096);
 * :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory);
+* :func:`repeat`: a loop whose body is traced and compiled once, a ``while_loop`` (RK4's four stages: one derivative
+  evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
   kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing).
   Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
@@ -31,15 +33,16 @@ import sys
 import time
 import types
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence
+from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence, TypeVar
 
 import torch
 from torch import Tensor
+from torch.utils import _pytree as pytree
 from torch.utils._filelock import FileLock
 
 __all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH",
            "SMALL_BATCH_OPTIONS", "COLD_COMPILE_S", "small_sum", "add_all", "batch_last", "segment_lookup",
-           "polynomial_columns", "register_polynomials"]
+           "polynomial_columns", "register_polynomials", "repeat", "pick"]
 
 log = logging.getLogger(__name__)
 
@@ -59,10 +62,13 @@ def compiled() -> bool:
 # cut: the C++ wrapper instead of Python allocating them, one pool allocation instead of one malloc each
 # (memory_planning), cats computed elementwise instead of as ~320 aliasing views of their output
 # (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile), and no second
-# per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them).
+# per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them). No memory planning
+# (one pool allocation for the graph's buffers instead of one each, session 12): with a while_loop (:func:`repeat`) in
+# the graph, torch 2.13's planner emits C++ that uses a pool outside the scope it declares it in ("intermediates",
+# its default) or a period with wrong values ("outputs"); without it the period costs the same (0.196 ms at B = 1).
 INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
 SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
-                       "cpp_wrapper_build_separate": True, "memory_planning": True, "force_pointwise_cat": True,
+                       "cpp_wrapper_build_separate": True, "force_pointwise_cat": True,
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
@@ -157,8 +163,10 @@ class PrecompiledStep:
 
 def _call_step(step: Callable, *args: Any) -> Any:
     """What is compiled: one call of the step (the step an argument, so that its state reaches the graph as inputs
-    read from the object passed at every call, not as constants of a closure)."""
-    return step(*args)
+    read from the object passed at every call, not as constants of a closure), without autograd (a while_loop,
+    :func:`repeat`, supports no gradients)."""
+    with torch.no_grad():
+        return step(*args)
 
 
 def _forget_vector_isa() -> None:
@@ -314,6 +322,45 @@ def batch_last(t: Tensor) -> Tensor:
     if t.shape[0] < SMALL_BATCH:
         return t.clone(memory_format=torch.contiguous_format)
     return t.movedim(0, -1).contiguous().movedim(-1, 0)
+
+
+# --- loops ------------------------------------------------------------------------------------------------------
+C = TypeVar("C", bound=tuple)
+
+
+def repeat(body: Callable[..., C], carry: C, n: int, *inputs: Any) -> C:
+    """``carry = body(i, carry, *inputs)`` for i = 0, ..., n - 1; returns the last carry (a tuple of tensors, each
+    keeping its shape and dtype through ``body``); ``inputs``: pytrees of tensors the body reads. Eager: a Python
+    loop, ``i`` an int. Traced: one ``torch.while_loop``, ``i`` an int64 tensor [], so that the graph holds ``body``
+    once instead of n times (RK4's four derivative evaluations: the cold compile of a controller period at B = 1
+    falls from ~60 to ~38 s, session 14, docs/performance.md). A while_loop's inputs may not share storage (e.g. be
+    columns of one tensor) nor its outputs alias them: the carry and ``inputs`` enter it as copies (any other tensor
+    the body reads must not share storage with another), ``body`` must not return an input unchanged, and it reads
+    its per-iteration constants with :func:`pick`."""
+    if not compiled():
+        for i in range(n):
+            carry = body(i, carry, *inputs)
+        return carry
+    from torch._higher_order_ops.while_loop import while_loop
+
+    inputs = pytree.tree_map(lambda t: t.clone() if isinstance(t, Tensor) else t, inputs)
+    i0 = torch.zeros((), dtype=torch.int64, device=carry[0].device)
+    out = while_loop(lambda i, *c: i < n, lambda i, *c: (i + 1, *body(i, type(carry)(c), *inputs)),
+                     (i0, *(t.clone() for t in carry)))
+    return type(carry)(out[1:])
+
+
+def pick(i: int | Tensor, values: Sequence[float]) -> float | Tensor:
+    """``values[i]`` for the iteration index ``i`` of :func:`repeat`'s body: a float for an int, and for a traced
+    index tensor [] a chain of ``where`` over the constants (a float64 tensor [], which, like a Python float,
+    takes the dtype of the tensor it multiplies)."""
+    if isinstance(i, int):
+        return values[i]
+    out = torch.tensor(values[0], dtype=torch.float64, device=i.device)
+    for k, v in enumerate(values[1:], start=1):
+        if v != values[k - 1]:
+            out = torch.where(i >= k, v, out)
+    return out
 
 
 # --- sums --------------------------------------------------------------------------------------------------------

@@ -3,8 +3,8 @@
 Every block uses the callback contract ``f(x, u) -> dx/dt`` with ``u`` held constant over the step (python-control's
 ``updfcn`` habit), so the integrator is written once. A state is a tensor [B, n] or a named state (a NamedTuple of
 [B] tensors, possibly nested: :mod:`hsuav_torch.vehicle.state`, :class:`~hsuav_torch.sim.plant.PlantState`); ``f``
-returns a derivative of the same structure. The stage updates run over the state's leaves with ``torch._foreach_*``:
-one call per update eagerly, elementwise ops a compiled period fuses.
+returns a derivative of the same structure. The updates run over the state's leaves at once: ``torch._foreach_*``
+(Euler), or the leaves stacked into one tensor (RK4).
 """
 
 from __future__ import annotations
@@ -12,8 +12,10 @@ from __future__ import annotations
 from typing import Callable, TypeVar
 
 import torch
+from torch import Tensor
 from torch.utils import _pytree as pytree
 
+from ._lowering import pick, repeat
 from .errors import ConfigError
 
 __all__ = ["rk4_step", "euler_step", "INTEGRATORS", "get_integrator"]
@@ -23,19 +25,30 @@ Derivative = Callable[[S, object], S]
 
 
 def rk4_step(f: Derivative, x: S, u: object, dt: float) -> S:
-    """Classical fourth-order Runge-Kutta step. x: a state [B, n] (or named); u: the inputs, held; dt: s.
-    Returns x(t + dt), with x's structure."""
+    """Classical fourth-order Runge-Kutta step. x: a state [B, n] (or named: leaves of one shape); u: the inputs,
+    held; dt: s. Returns x(t + dt) = x + dt/6 (k1 + 2 k2 + 2 k3 + k4), with x's structure.
+
+    Written as a loop over the four stages on the state's leaves stacked [n_leaves, ...] (:func:`repeat`): a
+    compiled period then holds one derivative evaluation instead of four."""
     xl, spec = pytree.tree_flatten(x)
+    if len({(t.shape, t.dtype) for t in xl}) != 1:
+        raise ValueError(f"rk4_step: the state's leaves must share one shape and dtype, got "
+                         f"{sorted({(tuple(t.shape), str(t.dtype)) for t in xl})}")
+    x0 = torch.stack(xl)
 
-    def stage(k: list, a: float) -> list:  # the leaves of f(x + a k, u)
-        return pytree.tree_leaves(f(pytree.tree_unflatten(torch._foreach_add(xl, k, alpha=a), spec), u))
+    def stage(i, carry: tuple[Tensor, Tensor], u: object) -> tuple[Tensor, Tensor]:
+        """k_i = f(x_i, u) from (x_i, the weighted sum of k_1 .. k_(i-1)); returns (x_(i+1), the sum with k_i)."""
+        xi, incr = carry
+        k = torch.stack(pytree.tree_leaves(f(pytree.tree_unflatten(list(xi.unbind(0)), spec), u)))
+        return x0 + pick(i, _RK4_NEXT) * dt * k, incr + pick(i, _RK4_WEIGHT) * k
 
-    k1 = pytree.tree_leaves(f(x, u))
-    k2 = stage(k1, 0.5 * dt)
-    k3 = stage(k2, 0.5 * dt)
-    k4 = stage(k3, dt)
-    incr = torch._foreach_add(torch._foreach_add(k1, torch._foreach_add(k2, k3), alpha=2.0), k4)
-    return pytree.tree_unflatten(torch._foreach_add(xl, incr, alpha=dt / 6.0), spec)  # x + dt/6 (k1 + 2 (k2 + k3) + k4)
+    _, incr = repeat(stage, (x0, torch.zeros_like(x0)), 4, u)
+    return pytree.tree_unflatten(list((x0 + (dt / 6.0) * incr).unbind(0)), spec)
+
+
+# The classical RK4 tableau: stage i + 1 is evaluated at x + _RK4_NEXT[i] dt k_i; k_i weighs _RK4_WEIGHT[i] / 6.
+_RK4_NEXT = (0.5, 0.5, 1.0, 0.0)
+_RK4_WEIGHT = (1.0, 2.0, 2.0, 1.0)
 
 
 def euler_step(f: Derivative, x: S, u: object, dt: float) -> S:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import importlib
 import json
 import os
 import subprocess
@@ -268,6 +269,29 @@ def test_small_sum_written_out_equals_sum(compiling: None) -> None:
         torch.testing.assert_close(small_sum(t, dim, keepdim=True), t.sum(dim, keepdim=True))
 
 
+def test_a_repeated_body_runs_as_a_loop_when_traced(compiling: None, monkeypatch) -> None:
+    """_lowering.repeat: traced, it makes one while_loop (the body held once) that runs the body n times, with pick's
+    constants of each iteration, returning what the Python loop returns (here run through the while_loop itself);
+    an input that is a view of another tensor enters it as a copy."""
+    from hsuav_torch._lowering import pick, repeat
+
+    hop = importlib.import_module("torch._higher_order_ops.while_loop")  # the module (the package's name is the op)
+    loops, while_loop = [], hop.while_loop
+    monkeypatch.setattr(hop, "while_loop", lambda *a: loops.append(a) or while_loop(*a))
+
+    def body(i, carry, scale):
+        x, total = carry
+        return x * pick(i, (2.0, 3.0, 3.0, 0.5)) * scale, total + x
+
+    x0 = torch.linspace(1.0, 2.0, 5, dtype=torch.float64)
+    scale = torch.ones(2, 5, dtype=torch.float64)
+    x, total = repeat(body, (x0, torch.zeros_like(x0)), 4, scale[0])
+    assert len(loops) == 1
+    torch.testing.assert_close(x, x0 * 9.0, rtol=1e-15, atol=0.0)
+    torch.testing.assert_close(total, x0 * (1.0 + 2.0 + 6.0 + 18.0), rtol=1e-15, atol=0.0)
+    assert x.dtype == torch.float64 and not torch.equal(x0, x)  # the initial carry is not written
+
+
 @pytest.mark.parametrize("activation,modification,normalize", [("sigmoid", "sigma", False), ("tanh", "e", True)])
 def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normalize, monkeypatch) -> None:
     """N, the robust term and one adaptation step (with frozen environments) with the lowerings a compiled period
@@ -389,9 +413,11 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
         torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)
 
 
-def test_plant_rk4_over_named_state_equals_a_written_out_rk4(monkeypatch) -> None:
-    """The plant's RK4 over its named state (foreach updates of the 17 components) against the classical RK4 written
-    out over the stacked [B, 17] state, with a stuck rudder and a weakened elevon; and the fit-range flags."""
+@pytest.mark.parametrize("traced", [False, True], ids=["eager", "while_loop"])
+def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced, monkeypatch) -> None:
+    """The plant's RK4 over its named state (its four stages as a loop: a Python loop eagerly, a while_loop when
+    traced) against the classical RK4 written out over the stacked [B, 17] state, with a stuck rudder and a weakened
+    elevon; and the fit-range flags."""
     from hsuav_torch.sim.faults import FaultSpec
     from hsuav_torch.sim.faults import Faults
     from hsuav_torch.sim.plant import ActuatedPlant, PlantState
@@ -417,7 +443,10 @@ def test_plant_rk4_over_named_state_equals_a_written_out_rk4(monkeypatch) -> Non
     k3 = f(y + 0.5 * dt * k2)
     k4 = f(y + dt * k3)
     expected = y + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
-    stepped, outside = plant.advance(s, uc, dt)
+    if traced:  # as a compiled period runs: without autograd (then a while_loop's inputs may share storage)
+        monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    with torch.no_grad():
+        stepped, outside = plant.advance(s, uc, dt)
     torch.testing.assert_close(flat(stepped), expected, rtol=1e-13, atol=1e-13)
     assert outside.any() and not outside.all()
     assert torch.equal(outside, vehicle.outside_fit_range(x, plant.actuators.output(H.stacked(s.actuators))))
