@@ -22,7 +22,9 @@ inductor fuses into the period's loops over the batch:
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import gc
 import hashlib
 import importlib.util
 import logging
@@ -72,9 +74,9 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper":
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch, inside a run (docs/performance.md, session 12: 68-80 s at B = 1 to 192; sessions 8, 10: 108-116 s at
-# B = 4096).
-COLD_COMPILE_S = {"small": 75.0, "large": 110.0}
+# large batch, inside a run (docs/performance.md, session 14: 36-48 s alone at B = 1 to 192, 55 s at B = 4096, a few
+# seconds more inside a run).
+COLD_COMPILE_S = {"small": 45.0, "large": 60.0}
 
 
 class PrecompiledStep:
@@ -156,6 +158,7 @@ class PrecompiledStep:
                 tmp = path.with_suffix(f".{os.getpid()}.tmp")
                 fn.save_compiled_function(str(tmp))
                 os.replace(tmp, path)
+                _release_compile_memory()
                 how = "compiled"
         self._IN_PROCESS[key] = fn
         return fn, how, path
@@ -167,6 +170,17 @@ def _call_step(step: Callable, *args: Any) -> Any:
     :func:`repeat`, supports no gradients)."""
     with torch.no_grad():
         return step(*args)
+
+
+def _release_compile_memory() -> None:
+    """Return what a compile allocated and freed to the system (a full garbage collection, then glibc's
+    ``malloc_trim`` where the C library has it): in a heap left fragmented by a compile, the compiled period's
+    per-call buffers cost more to allocate than in a process that loaded it (B = 32: 0.355 against 0.332 ms per
+    period, which this brings back; session 14)."""
+    gc.collect()
+    trim = getattr(ctypes.CDLL(None), "malloc_trim", None)
+    if trim is not None:
+        trim(0)
 
 
 def _forget_vector_isa() -> None:
