@@ -269,9 +269,9 @@ def test_small_sum_written_out_equals_sum(compiling: None) -> None:
         torch.testing.assert_close(small_sum(t, dim, keepdim=True), t.sum(dim, keepdim=True))
 
 
-def test_a_repeated_body_runs_as_a_loop_when_traced(compiling: None, monkeypatch) -> None:
-    """_lowering.repeat: traced, it makes one while_loop (the body held once) that runs the body n times, with pick's
-    constants of each iteration, returning what the Python loop returns (here run through the while_loop itself);
+def test_a_repeated_body_runs_as_a_loop_when_traced(monkeypatch) -> None:
+    """_lowering.repeat: traced (by dynamo, run by its eager backend), it makes one while_loop (the body held once)
+    that runs the body n times, with pick's constants of each iteration, returning what the Python loop returns;
     an input that is a view of another tensor enters it as a copy."""
     from hsuav_torch._lowering import pick, repeat
 
@@ -285,7 +285,10 @@ def test_a_repeated_body_runs_as_a_loop_when_traced(compiling: None, monkeypatch
 
     x0 = torch.linspace(1.0, 2.0, 5, dtype=torch.float64)
     scale = torch.ones(2, 5, dtype=torch.float64)
-    x, total = repeat(body, (x0, torch.zeros_like(x0)), 4, scale[0])
+    run = torch.compile(lambda x0, scale: repeat(body, (x0, torch.zeros_like(x0)), 4, scale[0]), backend="eager",
+                        fullgraph=True)
+    with torch.no_grad():
+        x, total = run(x0, scale)
     assert len(loops) == 1
     torch.testing.assert_close(x, x0 * 9.0, rtol=1e-15, atol=0.0)
     torch.testing.assert_close(total, x0 * (1.0 + 2.0 + 6.0 + 18.0), rtol=1e-15, atol=0.0)
@@ -414,10 +417,10 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
 
 
 @pytest.mark.parametrize("traced", [False, True], ids=["eager", "while_loop"])
-def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced, monkeypatch) -> None:
+def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced) -> None:
     """The plant's RK4 over its named state (its four stages as a loop: a Python loop eagerly, a while_loop when
-    traced) against the classical RK4 written out over the stacked [B, 17] state, with a stuck rudder and a weakened
-    elevon; and the fit-range flags."""
+    traced by dynamo and run by its eager backend) against the classical RK4 written out over the stacked [B, 17]
+    state, with a stuck rudder and a weakened elevon; and the fit-range flags."""
     from hsuav_torch.sim.faults import FaultSpec
     from hsuav_torch.sim.faults import Faults
     from hsuav_torch.sim.plant import ActuatedPlant, PlantState
@@ -443,10 +446,9 @@ def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced, monkeypatch
     k3 = f(y + 0.5 * dt * k2)
     k4 = f(y + dt * k3)
     expected = y + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
-    if traced:  # as a compiled period runs: without autograd (then a while_loop's inputs may share storage)
-        monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
-    with torch.no_grad():
-        stepped, outside = plant.advance(s, uc, dt)
+    advance = torch.compile(plant.advance, backend="eager", fullgraph=True) if traced else plant.advance
+    with torch.no_grad():  # as a compiled period runs
+        stepped, outside = advance(s, uc, dt)
     torch.testing.assert_close(flat(stepped), expected, rtol=1e-13, atol=1e-13)
     assert outside.any() and not outside.all()
     assert torch.equal(outside, vehicle.outside_fit_range(x, plant.actuators.output(H.stacked(s.actuators))))
