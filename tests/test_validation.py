@@ -117,3 +117,19 @@ def test_cuda_requested_without_a_device() -> None:
     cfg.sim.device = "cuda"
     with pytest.raises(H.ConfigError, match="sim.device.*available"):
         H.simulate(cfg)
+
+
+def test_the_default_config_is_the_schemas_defaults() -> None:
+    """The schema's dataclasses (and the core's ControllerParams, ActuatorParams, Envelope, FaultSpec that it uses)
+    hold the defaults; the default option of every config group shows them: composing config.yaml with no override
+    gives ExperimentConfig() exactly, so that the yaml cannot drift from the values a Python user gets."""
+    from dataclasses import asdict
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from hsuav_torch.experiment.app import CONF_DIR
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        composed = OmegaConf.to_container(compose("config"), resolve=True)
+    assert composed == asdict(ExperimentConfig())

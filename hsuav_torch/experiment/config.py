@@ -21,12 +21,13 @@ from ..integrators import INTEGRATORS
 from ..sim.closed_loop import Envelope
 from ..sim.faults import SENSOR_CHANNELS, SURFACES, FaultSpec
 from ..sim.scenarios import SCENARIOS
+from ..vehicle.actuators import ActuatorParams
 from ..vehicle.uncertainty import UncertaintySpec
 from .grid import parameter_grid, point_config
 from .instantiate import approximator_arguments, build_scenario, build_uncertainty
 
 __all__ = ["LoopApproximatorConfig", "ApproximatorConfig", "ScenarioConfig", "SimConfig", "FeasibilityConfig",
-           "VehicleConfig", "UncertaintyConfig", "ActuatorConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
+           "VehicleConfig", "UncertaintyConfig", "LoggerConfig", "ObjectiveConfig", "ExperimentConfig",
            "validate", "uncertainty_spec", "env_ids", "batch_size", "run_duration", "compile_mode"]
 
 
@@ -136,7 +137,7 @@ class SimConfig:
     # when a compiled period of this structure is on disk, or when the run's eager time (measured over its first
     # periods) would exceed a compile; true: always; false: never (eager).
     compile: str = "auto"
-    progress: bool = False
+    progress: bool = True  # a tqdm bar while a run goes, when its stderr is a terminal (the app)
     # Per period, the true lumped uncertainty Delta_i of steps 2, 3 against the approximators' N_i (metrics.json:
     # delta<i>_rms, n<i>_error_rms, n<i>_error_ratio; Delta2/Delta3 signals): one more plant evaluation per period.
     approximation_metrics: bool = True
@@ -163,13 +164,6 @@ class UncertaintyConfig:
     errors: dict[str, float] = field(default_factory=dict)
     _target_: str = ""
     params: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class ActuatorConfig:
-    tau: float = 0.018
-    max_deflection_deg: float = 20.0
-    max_rate_deg_s: float = 573.0
 
 
 @dataclass
@@ -216,7 +210,7 @@ class ExperimentConfig:
     seed: int = 0
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
-    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
     controller: ControllerParams = field(default_factory=ControllerParams)
     approximator: ApproximatorConfig = field(default_factory=ApproximatorConfig)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)

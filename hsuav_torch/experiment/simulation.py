@@ -26,7 +26,7 @@ from ..sim.metrics import DIVERGENCE_REASONS, lyapunov_fit
 from ..sim.plant import ActuatedPlant
 from ..sim.result import Sample, SignalRecorder, SimResult
 from ..sim.scenarios import check_commands
-from ..vehicle import ActuatorParams, WingedCone, trim
+from ..vehicle import WingedCone, trim
 from ..vehicle.state import STATE_NAMES, stacked
 from .budget import check_memory
 from .config import ExperimentConfig, batch_size, compile_mode, env_ids, run_duration, uncertainty_spec, validate
@@ -91,15 +91,14 @@ def build(cfg: ExperimentConfig):
     tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
     scenario = build_scenario(cfg.scenario)
     check_commands(scenario, tr, run_duration(cfg), "scenario._target_" if cfg.scenario._target_ else "scenario.name")
-    act = ActuatorParams(**vars(cfg.actuator))
     faults = Faults(cfg.faults, B, dtype, vehicle.device, seed, ids)
-    plant = ActuatedPlant(vehicle, act, cfg.sim.integrator, faults)
+    plant = ActuatedPlant(vehicle, cfg.actuator, cfg.sim.integrator, faults)
     loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
     values = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys if k != "seed"}
     approximators = build_approximators(loops, B, seed, dtype, vehicle.device,
                                         {k: v for k, v in values.items() if k.startswith("approximator.")})
     controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(act.max_deflection_deg), approximators, scenario.mode,
+                                          math.radians(cfg.actuator.max_deflection_deg), approximators, scenario.mode,
                                           {k.removeprefix("controller."): v for k, v in values.items()
                                            if k.startswith("controller.")})
     return vehicle, plant, controller, scenario, tr

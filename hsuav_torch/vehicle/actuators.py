@@ -29,7 +29,7 @@ def surfaces_beyond(uc: Tensor | Sequence[Tensor], limit: float, tol: float = 0.
     return torch.stack((d_left, d_right, dr), dim=-1).abs() > limit + tol
 
 
-@dataclass(frozen=True)
+@dataclass
 class ActuatorParams:
     """Surface actuator data.
 
