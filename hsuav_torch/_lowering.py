@@ -61,21 +61,21 @@ def compiled() -> bool:
 # period runs as fast at B = 1 and faster at B = 32, docs/performance.md, session 12) on one thread (at B = 1 the
 # OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
 # files (cpp_wrapper_build_separate: the wrapper at -O1), and the per-call cost of the graph's ~250 small buffers
-# cut: the C++ wrapper instead of Python allocating them, one pool allocation instead of one malloc each
-# (memory_planning), cats computed elementwise instead of as ~320 aliasing views of their output
-# (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile), and no second
-# per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them). No memory planning
-# (one pool allocation for the graph's buffers instead of one each, session 12): with a while_loop (:func:`repeat`) in
-# the graph, torch 2.13's planner emits C++ that uses a pool outside the scope it declares it in ("intermediates",
-# its default) or a period with wrong values ("outputs"); without it the period costs the same (0.196 ms at B = 1).
+# cut: the C++ wrapper instead of Python allocating them, cats computed elementwise instead of as ~320 aliasing views
+# of their output (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile),
+# and no second per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them). Not
+# inductor's memory planning (one pool allocation for the graph's buffers instead of one each, used in sessions
+# 12-13): with a while_loop (:func:`repeat`) in the graph, torch 2.13's planner emits C++ that uses a pool outside
+# the scope it declares it in ("intermediates", its default) or a period with wrong values ("outputs"); without it
+# the period costs the same (0.196 against 0.194 ms at B = 1, session 14).
 INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
 SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
                        "cpp_wrapper_build_separate": True, "force_pointwise_cat": True,
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch, inside a run (docs/performance.md, session 14: 36-48 s alone at B = 1 to 192, 55 s at B = 4096, a few
-# seconds more inside a run).
+# large batch, inside a run (docs/performance.md, session 14: 36-39 s alone and 41-50 s inside runs at B = 1 to 192,
+# 56 s alone at B = 4096).
 COLD_COMPILE_S = {"small": 45.0, "large": 60.0}
 
 

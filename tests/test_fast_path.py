@@ -284,6 +284,7 @@ def test_a_repeated_body_runs_as_a_loop_when_traced(monkeypatch) -> None:
         return x * pick(i, (2.0, 3.0, 3.0, 0.5)) * scale, total + x
 
     x0 = torch.linspace(1.0, 2.0, 5, dtype=torch.float64)
+    before = x0.clone()
     scale = torch.ones(2, 5, dtype=torch.float64)
     run = torch.compile(lambda x0, scale: repeat(body, (x0, torch.zeros_like(x0)), 4, scale[0]), backend="eager",
                         fullgraph=True)
@@ -292,7 +293,7 @@ def test_a_repeated_body_runs_as_a_loop_when_traced(monkeypatch) -> None:
     assert len(loops) == 1
     torch.testing.assert_close(x, x0 * 9.0, rtol=1e-15, atol=0.0)
     torch.testing.assert_close(total, x0 * (1.0 + 2.0 + 6.0 + 18.0), rtol=1e-15, atol=0.0)
-    assert x.dtype == torch.float64 and not torch.equal(x0, x)  # the initial carry is not written
+    assert x.dtype == torch.float64 and torch.equal(x0, before)  # the initial carry is not written
 
 
 @pytest.mark.parametrize("activation,modification,normalize", [("sigmoid", "sigma", False), ("tanh", "e", True)])
