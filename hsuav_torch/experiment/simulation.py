@@ -252,6 +252,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     start = time.perf_counter()
     k = 0
     estimate_at = start + 5.0  # s of wall time after which the run's wall time is estimated and logged
+    rate_from = (0, start)  # (period, time) from which the estimate's rate is measured
     grad_mode = torch.inference_mode() if fast is None else torch.no_grad()  # compiled graphs reject inference tensors
     with grad_mode:
         try:
@@ -276,6 +277,7 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                 if run_period is fast and k in (0, AUTO_DECIDE_AT):
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
+                    rate_from = (k + 1, time.perf_counter())  # the estimate's rate: periods on the fast path
                 if rec is not None and k % every == 0:
                     sample = _record(rec, t, period, out["sample"], out.get("weights"))
                     if on_sample is not None:
@@ -295,10 +297,11 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
                                                                                     out["reason"]))
                 if progress is not None and k % 500 == 0:
                     progress(k / n_ctrl)
-                if estimate_at and k and k % 50 == 0 and time.perf_counter() > estimate_at:
-                    rate = k / (time.perf_counter() - start)
+                now = time.perf_counter()
+                if estimate_at and k - rate_from[0] >= 50 and k % 50 == 0 and now > estimate_at:
+                    rate = (k - rate_from[0]) / (now - rate_from[1])  # periods per s since the fast path started
                     log.info("%d controller periods of %d in %.1f s: about %.3g s of wall time for the run",
-                             k, n_ctrl, time.perf_counter() - start, n_ctrl / rate)
+                             k, n_ctrl, now - start, now - start + (n_ctrl - k) / rate)
                     estimate_at = 0.0
         except KeyboardInterrupt as err:
             interrupted = err
