@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -63,6 +65,9 @@ def test_tensorboard_events_hold_w3_and_signals(run_dir: Path) -> None:
     assert alpha[0].step == 0 and abs(alpha[0].value - 1.154) < 1e-3  # deg, the trim
     assert len(alpha) == 101
     assert any(t.startswith("figures/fig7_W3") for t in tags["images"])
+    image = acc.Images("figures/fig7_W3")[0]  # the PNG file as written, with its size
+    png = (run_dir / "figures" / "fig7_W3.png").read_bytes()
+    assert image.encoded_image_string == png and (image.width, image.height) == plt.imread(io.BytesIO(png)).shape[1::-1]
     m = json.loads((run_dir / "metrics.json").read_text())
     alpha_rms = m["channels"]["alpha"]["rms_deg"]["mean"]
     assert acc.Scalars("hparam/alpha_rms_deg_mean")[0].value == pytest.approx(alpha_rms, rel=1e-6)
@@ -251,6 +256,16 @@ def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
     tags = acc.Tags()["scalars"]
     assert "x/alpha" in tags and "weights/loop3/W_norm" in tags
     assert not any(re.match(r"weights/[WV]\d/", t) for t in tags)
+
+
+def test_a_figure_that_is_not_a_png_is_refused(tmp_path: Path) -> None:
+    from hsuav_torch.experiment.tensorboard import TensorBoardLogger
+
+    (tmp_path / "fig.pdf").write_bytes(b"%PDF-1.4 not an image")
+    tb = TensorBoardLogger(tmp_path / "tb")
+    with pytest.raises(ValueError, match="fig.pdf is not a PNG file"):
+        tb.log_figure_png("fig", tmp_path / "fig.pdf")
+    tb.close()
 
 
 def test_event_file_checksums_are_tensorboards(tmp_path: Path) -> None:

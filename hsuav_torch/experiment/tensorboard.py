@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import matplotlib.pyplot as plt
 import torch
 from torch import Tensor
+from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 from torch.utils.tensorboard.writer import FileWriter
@@ -24,6 +24,10 @@ __all__ = ["TensorBoardLogger"]
 _WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
 _BANDS = ("z1", "z2", "z3")  # errors whose spread over the batch is logged as percentiles (deg, deg/s)
 _QUANTILES = torch.tensor([0.05, 0.5, 0.95], dtype=torch.float64)
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# A PNG's colour type (its IHDR header) -> the channels of TensorBoard's image summary (grey, grey + alpha, RGB and
+# palette, RGBA).
+_PNG_CHANNELS = {0: 1, 4: 2, 2: 3, 3: 3, 6: 4}
 
 
 def _scale(name: str, comps: tuple[str, ...]) -> Tensor:
@@ -283,9 +287,15 @@ class TensorBoardLogger:
             self.writer.add_scalar(k, v, 0)
 
     def log_figure_png(self, tag: str, path: Path) -> None:
-        """A PNG written by :mod:`.figures`, as an image."""
-        img = plt.imread(str(path))[..., :3]
-        self.writer.add_image(f"figures/{tag}", img, 0, dataformats="HWC")
+        """A PNG written by :mod:`.figures`, as the image ``figures/<tag>``: the file's bytes as they are (TensorBoard
+        shows PNG data; decoding the file and encoding it again cost ~55 ms a figure, session 15)."""
+        data = Path(path).read_bytes()
+        if data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
+            raise ValueError(f"{path} is not a PNG file")
+        width, height, _, color_type = struct.unpack(">IIBB", data[16:26])
+        image = Summary.Image(height=height, width=width, colorspace=_PNG_CHANNELS[color_type],
+                              encoded_image_string=data)
+        self.writer._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=f"figures/{tag}", image=image)]), 0)
 
     def close(self) -> None:
         """Flush and close the event file."""
