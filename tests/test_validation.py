@@ -133,3 +133,29 @@ def test_the_default_config_is_the_schemas_defaults() -> None:
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         composed = OmegaConf.to_container(compose("config"), resolve=True)
     assert composed == asdict(ExperimentConfig())
+
+
+@pytest.mark.parametrize("kind", ["rbf", "rbf_full", "mlp", "bias", "none"])
+def test_an_approximators_defaults_are_the_schemas(kind: str) -> None:
+    """Every constructor argument of a built-in approximator (its class's and, through ``**kwargs``, its bases')
+    that the loop's schema also names has the schema's default, so that a Python user who builds the class directly
+    gets the approximator a config run flies."""
+    import inspect
+    from dataclasses import fields
+
+    from hsuav_torch.approximators import APPROXIMATORS
+    from hsuav_torch.experiment.config import LoopApproximatorConfig
+
+    schema = {f.name: getattr(LoopApproximatorConfig(), f.name) for f in fields(LoopApproximatorConfig)}
+    checked = set()
+    for klass in APPROXIMATORS[kind].__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
+        for p in params:
+            if p.name in schema and p.default is not p.empty and p.name not in checked:
+                assert p.default == schema[p.name], (klass.__name__, p.name, p.default, schema[p.name])
+                checked.add(p.name)
+        if not any(p.kind == p.VAR_KEYWORD for p in params):
+            break
+    assert {"gamma_w", "sigma_w", "eta", "c0", "robust", "modification", "normalize"} <= checked
