@@ -56,7 +56,10 @@ def compiled() -> bool:
 
 # --- how a period is compiled ------------------------------------------------------------------------------------
 # Large batches: inductor's vectorisation forced on, over all cores (its heuristic falls back to scalar C++ loops
-# for any fused kernel with 35 or more strided loads). Small batches: scalar C++ only (no vectorised loops, whose
+# for any fused kernel with 35 or more strided loads), without a masked vectorised loop for the batch's tail (a
+# batch that is not a multiple of the vector width ends in a scalar loop): inductor generates each kernel twice
+# instead of three times, which cuts a cold compile at B = 4096 from 66 to 57 s, the period as fast (2.84 against
+# 2.99 ms; session 15). Small batches: scalar C++ only (no vectorised loops, whose
 # lanes would be mostly masked tails: the compile's code generation and C++ compile take half as long, and the
 # period runs as fast at B = 1 and faster at B = 32, docs/performance.md, session 12) on one thread (at B = 1 the
 # OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
@@ -68,7 +71,7 @@ def compiled() -> bool:
 # 12-13): with a while_loop (:func:`repeat`) in the graph, torch 2.13's planner emits C++ that uses a pool outside
 # the scope it declares it in ("intermediates", its default) or a period with wrong values ("outputs"); without it
 # the period costs the same (0.196 against 0.194 ms at B = 1, session 14).
-INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False}
+INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False, "cpp.enable_loop_tail_vec": False}
 SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
                        "cpp_wrapper_build_separate": True, "force_pointwise_cat": True,
                        "size_asserts": False}

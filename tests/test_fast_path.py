@@ -322,14 +322,16 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
     assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
 
 
-def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path) -> None:
+@pytest.mark.parametrize("extra", [0, 3])
+def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path, extra: int) -> None:
     """Compiled at SMALL_BATCH environments (batch-last weights), N + robust term and the laws (a step carrying the
     weights) give the same weights as the eager laws, period after period, returned in the batch-last layout of the
-    weights they were given (float64)."""
+    weights they were given (float64). Also at SMALL_BATCH + 3, whose last 3 environments the vectorised kernels
+    leave to their scalar tail loops (INDUCTOR_OPTIONS)."""
     from hsuav_torch.approximators import MLP
     from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
 
-    B, g = SMALL_BATCH, torch.Generator().manual_seed(6)
+    B, g = SMALL_BATCH + extra, torch.Generator().manual_seed(6)
     eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
     active = torch.rand(B, generator=g) > 0.3
 
