@@ -77,9 +77,9 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper":
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch, inside a run (docs/performance.md, session 14: 36-39 s alone and 41-50 s inside runs at B = 1 to 192,
-# 56 s alone at B = 4096).
-COLD_COMPILE_S = {"small": 45.0, "large": 60.0}
+# large batch, inside a run (docs/performance.md, session 15: 36-38 s alone and 39-48 s inside runs at B = 1 to 192,
+# 50 s alone at B = 4096).
+COLD_COMPILE_S = {"small": 45.0, "large": 55.0}
 
 
 class PrecompiledStep:
