@@ -242,6 +242,52 @@ def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path
     assert labels[0] == "unit 0 (a = -3.5 at trim)"  # the unit's pre-activation at the trim, t = 0
 
 
+def test_round_off_is_drawn_as_a_constant_and_a_signal_as_it_is() -> None:
+    """An axis whose lines vary by round-off only (sqrt(eps) of their dtype, relative) is drawn as constant with a
+    note; a small real signal keeps matplotlib's autoscale. The same 1e-7 relative wander is round-off in float32 and
+    a signal in float64."""
+    import numpy as np
+
+    from hsuav_torch.experiment.figures import _hold_round_off
+
+    t = np.linspace(0.0, 2.0, 101)
+    wander = np.sin(40.0 * t)
+    cases = {"held": -9.486 + 1e-12 * wander, "small signal": 1e-6 * wander,
+             "float32": np.float32(-9.486 * (1 + 1e-7 * wander)), "float64": -9.486 * (1 + 1e-7 * wander)}
+    drawn = {}
+    for name, y in cases.items():
+        fig, ax = plt.subplots()
+        ax.plot(t, y)
+        auto = ax.get_ylim()
+        _hold_round_off(ax, "deg")
+        drawn[name] = (auto, ax.get_ylim(), [x.get_text() for x in ax.texts])
+        plt.close(fig)
+    for name in ("held", "float32"):
+        auto, ylim, texts = drawn[name]
+        assert ylim == pytest.approx((-9.486 - 0.4743, -9.486 + 0.4743), abs=1e-6), name
+        assert len(texts) == 1 and re.fullmatch(r"constant to round-off \(varies by \S+ deg\)", texts[0]), texts
+    for name in ("small signal", "float64"):
+        auto, ylim, texts = drawn[name]
+        assert ylim == auto and not texts, name
+
+
+def test_a_held_trim_draws_its_unexcited_surfaces_as_constant(tmp_path: Path, monkeypatch) -> None:
+    """A run that holds the trim (no uncertainty, no manoeuvre yet): the control-surface figure draws the rudder, at
+    ~1e-15 deg, as a constant with a note instead of magnifying its round-off into chatter."""
+    import hsuav_torch as H
+    from hsuav_torch.experiment import figures
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.log_dt = 0.3, 0.02
+    drawn = {}
+    real_finish = figures._finish
+    monkeypatch.setattr(figures, "_finish", lambda fig, path: real_finish(drawn.setdefault(path.stem, fig), path))
+    figures.plot_controls(H.simulate(cfg), tmp_path / "control_surfaces.png")
+    rudder = drawn["control_surfaces"].axes[2]
+    assert rudder.get_ylim() == pytest.approx((-0.05, 0.05), abs=1e-9)
+    assert any(x.get_text().startswith("constant to round-off") for x in rudder.texts)
+
+
 def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
     import hsuav_torch as H
     from hsuav_torch.experiment.tensorboard import TensorBoardLogger

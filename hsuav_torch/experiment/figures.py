@@ -52,6 +52,28 @@ def _finish(fig: plt.Figure, path: Path) -> Path:
 _ZERO_DEG = 1e-9
 
 
+def _hold_round_off(ax: plt.Axes, unit: str) -> None:
+    """Draw ``ax`` as constant, with a note, if its lines vary by round-off only: by at most sqrt(eps) of the data's
+    dtype relative to their magnitude (1 ``unit`` near zero), e.g. a surface held at -9.486 deg that wanders by
+    1e-12 deg, or an unexcited rudder at 1e-15 deg. Autoscaled, matplotlib would magnify that round-off over the
+    whole axis, where it looks like chatter."""
+    data = [np.asarray(line.get_ydata()) for line in ax.get_lines()]
+    y = np.concatenate([d.ravel() for d in data]) if data else np.empty(0)
+    y = y[np.isfinite(y)]
+    if not y.size:
+        return
+    dtype = np.result_type(*data)
+    eps = np.finfo(dtype if np.issubdtype(dtype, np.floating) else np.float64).eps
+    lo, hi = float(y.min()), float(y.max())
+    mid, scale = 0.5 * (lo + hi), max(1.0, 0.5 * (abs(lo) + abs(hi)))
+    if hi - lo > math.sqrt(eps) * scale:
+        return
+    ax.set_ylim(mid - 0.05 * scale, mid + 0.05 * scale)
+    ax.ticklabel_format(axis="y", useOffset=False)
+    note = "constant" if hi == lo else f"constant to round-off (varies by {hi - lo:.1g}{' ' + unit if unit else ''})"
+    ax.text(0.5, 0.12, note, ha="center", transform=ax.transAxes, fontsize=8)
+
+
 def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str) -> Path:
     """Command, reference and actual of ``channel`` for environment ``env``; for a batch, the 5-95 % band of the
     actual over every environment; a channel that is numerically zero is drawn as zero and says so."""
@@ -203,8 +225,10 @@ def plot_controls(result: SimResult, path: Path, env: int = 0, title: str = "") 
         axes[i].set_ylabel(f"{lab.split(',')[0]} [deg]")
         axes[i].set_title(lab, fontsize=8)
         axes[i].legend(fontsize=7)
+        _hold_round_off(axes[i], "deg")
     axes[3].plot(t, u[:, 3], lw=1.3)
     axes[3].set_ylabel("throttle φ [-]")
+    _hold_round_off(axes[3], "")
     axes[3].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -225,9 +249,10 @@ def _errors(result: SimResult, path: Path, env: int, title: str) -> Path:
         ax[1].plot(t, result.signals["z3"][:, env, j].numpy() * _DEG, lw=1.1, label=f"z3: {comp}")
     ax[1].set_ylabel("rate errors z3 [deg/s]")
     ax[1].set_xlabel("time [s]")
-    for a in ax:
+    for a, unit in zip(ax, ("deg", "deg/s")):
         a.grid(alpha=0.3)
         a.legend(fontsize=7, ncol=3)
+        _hold_round_off(a, unit)
     ax[0].set_title(title, fontsize=9)
     return _finish(fig, path)
 
@@ -240,6 +265,7 @@ def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") ->
         ax.plot(t, result.signal("x", name)[:, env].numpy() * k, lw=1.2)
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(alpha=0.3)
+        _hold_round_off(ax, unit)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if title:
