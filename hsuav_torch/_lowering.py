@@ -58,8 +58,8 @@ def compiled() -> bool:
 # Large batches: inductor's vectorisation forced on, over all cores (its heuristic falls back to scalar C++ loops
 # for any fused kernel with 35 or more strided loads), without a masked vectorised loop for the batch's tail (a
 # batch that is not a multiple of the vector width ends in a scalar loop): inductor generates each kernel twice
-# instead of three times, which cuts a cold compile at B = 4096 from 66 to 57 s, the period as fast (2.84 against
-# 2.99 ms; session 15). Small batches: scalar C++ only (no vectorised loops, whose
+# instead of three times, which cut a cold compile at B = 4096 from 66 to 57 s in an A/B, the period as fast (2.84
+# against 2.99 ms; session 15). Small batches: scalar C++ only (no vectorised loops, whose
 # lanes would be mostly masked tails: the compile's code generation and C++ compile take half as long, and the
 # period runs as fast at B = 1 and faster at B = 32, docs/performance.md, session 12) on one thread (at B = 1 the
 # OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
@@ -78,7 +78,7 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper":
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
 # large batch, inside a run (docs/performance.md, session 15: 36-38 s alone and 39-48 s inside runs at B = 1 to 192,
-# 50 s alone at B = 4096).
+# 50-57 s alone at B = 4096).
 COLD_COMPILE_S = {"small": 45.0, "large": 55.0}
 
 

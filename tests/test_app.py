@@ -285,7 +285,7 @@ def test_a_held_trim_draws_its_unexcited_surfaces_as_constant(tmp_path: Path, mo
     figures.plot_controls(H.simulate(cfg), tmp_path / "control_surfaces.png")
     rudder = drawn["control_surfaces"].axes[2]
     assert rudder.get_ylim() == pytest.approx((-0.05, 0.05), abs=1e-9)
-    assert any(x.get_text().startswith("constant to round-off") for x in rudder.texts)
+    assert any(x.get_text().startswith("constant") for x in rudder.texts)  # "constant" alone if exactly so
 
 
 def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
@@ -308,9 +308,13 @@ def test_a_figure_that_is_not_a_png_is_refused(tmp_path: Path) -> None:
     from hsuav_torch.experiment.tensorboard import TensorBoardLogger
 
     (tmp_path / "fig.pdf").write_bytes(b"%PDF-1.4 not an image")
+    plt.imsave(tmp_path / "whole.png", [[0.0, 1.0]])
+    (tmp_path / "cut.png").write_bytes((tmp_path / "whole.png").read_bytes()[:20])  # its header cut short
     tb = TensorBoardLogger(tmp_path / "tb")
-    with pytest.raises(ValueError, match="fig.pdf is not a PNG file"):
-        tb.log_figure_png("fig", tmp_path / "fig.pdf")
+    tb.log_figure_png("whole", tmp_path / "whole.png")
+    for name in ("fig.pdf", "cut.png"):
+        with pytest.raises(ValueError, match=f"{name} is not a PNG file"):
+            tb.log_figure_png("fig", tmp_path / name)
     tb.close()
 
 

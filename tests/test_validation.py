@@ -138,8 +138,9 @@ def test_the_default_config_is_the_schemas_defaults() -> None:
 @pytest.mark.parametrize("kind", ["rbf", "rbf_full", "mlp", "bias", "none"])
 def test_an_approximators_defaults_are_the_schemas(kind: str) -> None:
     """Every constructor argument of a built-in approximator (its class's and, through ``**kwargs``, its bases')
-    that the loop's schema also names has the schema's default, so that a Python user who builds the class directly
-    gets the approximator a config run flies."""
+    that the loop's schema also names has the default of ``LoopApproximatorConfig()``: a class built directly and a
+    loop configured with the schema's defaults are the same approximator (the default config's loops 1 and 3 then
+    set a few gains of their own, config.py)."""
     import inspect
     from dataclasses import fields
 

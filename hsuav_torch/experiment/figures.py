@@ -53,17 +53,17 @@ _ZERO_DEG = 1e-9
 
 
 def _hold_round_off(ax: plt.Axes, unit: str) -> None:
-    """Draw ``ax`` as constant, with a note, if its lines vary by round-off only: by at most sqrt(eps) of the data's
-    dtype relative to their magnitude (1 ``unit`` near zero), e.g. a surface held at -9.486 deg that wanders by
-    1e-12 deg, or an unexcited rudder at 1e-15 deg. Autoscaled, matplotlib would magnify that round-off over the
-    whole axis, where it looks like chatter."""
+    """Draw ``ax`` (linear, its lines data) as constant, with a note, if its lines vary by round-off only: by at most
+    sqrt(eps) of the least precise of their dtypes relative to their magnitude (1 ``unit`` near zero), e.g. a surface
+    held at -9.486 deg that wanders by 1e-12 deg, or an unexcited rudder at 1e-15 deg. Autoscaled, matplotlib would
+    magnify that round-off over the whole axis, where it looks like chatter. For angles, rates, surfaces and errors
+    (deg, deg/s), whose magnitude is a few units: sqrt(eps) of a large offset (h, V) would hide real motion."""
     data = [np.asarray(line.get_ydata()) for line in ax.get_lines()]
-    y = np.concatenate([d.ravel() for d in data]) if data else np.empty(0)
+    y = np.concatenate([d.ravel() for d in data]).astype(np.float64) if data else np.empty(0)
     y = y[np.isfinite(y)]
-    if not y.size:
+    if not y.size or ax.get_yscale() != "linear":
         return
-    dtype = np.result_type(*data)
-    eps = np.finfo(dtype if np.issubdtype(dtype, np.floating) else np.float64).eps
+    eps = max(np.finfo(d.dtype if np.issubdtype(d.dtype, np.floating) else np.float64).eps for d in data)
     lo, hi = float(y.min()), float(y.max())
     mid, scale = 0.5 * (lo + hi), max(1.0, 0.5 * (abs(lo) + abs(hi)))
     if hi - lo > math.sqrt(eps) * scale:
@@ -265,7 +265,8 @@ def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") ->
         ax.plot(t, result.signal("x", name)[:, env].numpy() * k, lw=1.2)
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(alpha=0.3)
-        _hold_round_off(ax, unit)
+        if name not in ("h", "V"):  # their magnitude would hide real motion (float32: 12 m of climb at 33.5 km)
+            _hold_round_off(ax, unit)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if title:

@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import torch
-from torch import Tensor
 from tensorboard.compat.proto.summary_pb2 import Summary
+from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 from torch.utils.tensorboard.writer import FileWriter
@@ -290,7 +290,7 @@ class TensorBoardLogger:
         """A PNG written by :mod:`.figures`, as the image ``figures/<tag>``: the file's bytes as they are (TensorBoard
         shows PNG data; decoding the file and encoding it again cost ~55 ms a figure, session 15)."""
         data = Path(path).read_bytes()
-        if data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
+        if data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR" or len(data) < 26 or data[25] not in _PNG_CHANNELS:
             raise ValueError(f"{path} is not a PNG file")
         width, height, _, color_type = struct.unpack(">IIBB", data[16:26])
         image = Summary.Image(height=height, width=width, colorspace=_PNG_CHANNELS[color_type],
