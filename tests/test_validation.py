@@ -141,22 +141,16 @@ def test_an_approximators_defaults_are_the_schemas(kind: str) -> None:
     that the loop's schema also names has the default of ``LoopApproximatorConfig()``: a class built directly and a
     loop configured with the schema's defaults are the same approximator (the default config's loops 1 and 3 then
     set a few gains of their own, config.py)."""
-    import inspect
     from dataclasses import fields
 
     from hsuav_torch.approximators import APPROXIMATORS
     from hsuav_torch.experiment.config import LoopApproximatorConfig
+    from hsuav_torch.experiment.instantiate import keyword_parameters
 
     schema = {f.name: getattr(LoopApproximatorConfig(), f.name) for f in fields(LoopApproximatorConfig)}
     checked = set()
-    for klass in APPROXIMATORS[kind].__mro__:
-        if "__init__" not in vars(klass):
-            continue
-        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
-        for p in params:
-            if p.name in schema and p.default is not p.empty and p.name not in checked:
-                assert p.default == schema[p.name], (klass.__name__, p.name, p.default, schema[p.name])
-                checked.add(p.name)
-        if not any(p.kind == p.VAR_KEYWORD for p in params):
-            break
+    for name, p in keyword_parameters(APPROXIMATORS[kind]).items():
+        if name in schema and p.default is not p.empty:
+            assert p.default == schema[name], (name, p.default, schema[name])
+            checked.add(name)
     assert {"gamma_w", "sigma_w", "eta", "c0", "robust", "modification", "normalize"} <= checked

@@ -40,8 +40,8 @@ from ..vehicle.uncertainty import UncertaintySpec
 if TYPE_CHECKING:  # the schema imports this module (its validation builds no approximator, it checks their classes)
     from .config import LoopApproximatorConfig, ScenarioConfig, UncertaintyConfig
 
-__all__ = ["approximator_class", "approximator_arguments", "build_approximators", "build_scenario",
-           "build_uncertainty"]
+__all__ = ["approximator_class", "approximator_arguments", "keyword_parameters", "build_approximators",
+           "build_scenario", "build_uncertainty"]
 
 # Keys of a loop's config that the controller reads, not the approximator.
 _CONTROLLER_KEYS = {"kind", "_target_", "inputs", "scales", "freeze_on_saturation", "adapt", "params"}
@@ -59,17 +59,21 @@ def approximator_class(cfg: LoopApproximatorConfig, key: str = "approximator.<lo
     return cls
 
 
-def _keywords(cls: type) -> set[str]:
-    """The keyword arguments ``cls(...)`` accepts, following ``**kwargs`` up the base classes' constructors."""
-    names: set[str] = set()
+def keyword_parameters(cls: type) -> dict[str, inspect.Parameter]:
+    """The keyword arguments ``cls(...)`` accepts beyond those the builder passes, following ``**kwargs`` up the base
+    classes' constructors: {name: its parameter, with its default, as the most derived constructor that names it
+    declares it}."""
+    out: dict[str, inspect.Parameter] = {}
     for klass in cls.__mro__:
         if "__init__" not in vars(klass) or klass in (nn.Module, object):
             continue
         params = inspect.signature(vars(klass)["__init__"]).parameters.values()
-        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        for p in params:
+            if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name not in _GIVEN:
+                out.setdefault(p.name, p)
         if not any(p.kind == p.VAR_KEYWORD for p in params):
             break
-    return names - _GIVEN
+    return out
 
 
 def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "approximator.<loop>"
@@ -77,7 +81,7 @@ def approximator_arguments(cfg: LoopApproximatorConfig, seed: int, key: str = "a
     """(class, keyword arguments) of one loop's approximator: the loop's config keys its constructor names, ``seed``
     if it takes one, and ``params`` (each must be a keyword the constructor takes)."""
     cls = approximator_class(cfg, key)
-    accepted = _keywords(cls)
+    accepted = set(keyword_parameters(cls))
     kw = {k: v for k, v in asdict(cfg).items() if k in accepted and k not in _CONTROLLER_KEYS}
     for name, value in cfg.params.items():
         if name not in accepted:
