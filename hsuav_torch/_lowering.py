@@ -12,7 +12,8 @@ inductor fuses into the period's loops over the batch:
   index made inductor emit a bounds-checked scalar loop);
 * :func:`small_sum`: sums over a few entries as additions (as reductions inductor parallelised the MLP's 8 hidden
   units with an OpenMP barrier per environment: 15 ms of a 17 ms controller step at B = 4096);
-* :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory);
+* :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory), and
+  :func:`stack_columns`, the same layout for the approximators' inputs and errors;
 * :func:`repeat`: a loop whose body is traced and compiled once, a ``while_loop`` (RK4's four stages: one derivative
   evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
@@ -43,8 +44,8 @@ from torch.utils import _pytree as pytree
 from torch.utils._filelock import FileLock
 
 __all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH",
-           "SMALL_BATCH_OPTIONS", "COLD_COMPILE_S", "small_sum", "add_all", "batch_last", "segment_lookup",
-           "polynomial_columns", "register_polynomials", "repeat", "pick"]
+           "SMALL_BATCH_OPTIONS", "COLD_COMPILE_S", "small_sum", "add_all", "batch_last", "stack_columns",
+           "segment_lookup", "polynomial_columns", "register_polynomials", "repeat", "pick"]
 
 log = logging.getLogger(__name__)
 
@@ -339,6 +340,19 @@ def batch_last(t: Tensor) -> Tensor:
     if t.shape[0] < SMALL_BATCH:
         return t.clone(memory_format=torch.contiguous_format)
     return t.movedim(0, -1).contiguous().movedim(-1, 0)
+
+
+def stack_columns(columns: Sequence[Tensor]) -> Tensor:
+    """``torch.stack(columns, -1)`` [B, n] of n columns [B], in the layout :func:`batch_last` gives a weight: B
+    innermost in memory at ``SMALL_BATCH`` or more environments (a [B, n] view of an [n, B] stack), else row by row.
+    The approximators' inputs X and errors z are made so: an adaptive law that combined batch-last weights with a
+    [B, n] input stored row by row compiled, at B = 4096, into scalar loops that read the input across its rows with
+    a stride of n (inductor tiled the loop over the input's short dimension); stored like the weights, every loop of
+    the laws runs along B and vectorises (the period of the default MLP controller: 2.80 against 1.98 ms, session
+    16, docs/performance.md)."""
+    if columns[0].shape[0] < SMALL_BATCH:
+        return torch.stack(tuple(columns), -1)
+    return torch.stack(tuple(columns), 0).movedim(0, -1)
 
 
 # --- loops ------------------------------------------------------------------------------------------------------

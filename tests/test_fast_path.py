@@ -322,14 +322,19 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
     assert torch.equal(moved, active)  # adapted where active, frozen elsewhere
 
 
-@pytest.mark.parametrize("extra", [0, 3])
-def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path, extra: int) -> None:
+@pytest.mark.parametrize("extra,inputs", [(0, "batch_last"), (3, "batch_last"), (0, "rows")])
+def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path, extra: int, inputs: str) -> None:
     """Compiled at SMALL_BATCH environments (batch-last weights), N + robust term and the laws (a step carrying the
     weights) give the same weights as the eager laws, period after period, returned in the batch-last layout of the
-    weights they were given (float64). Also at SMALL_BATCH + 3, whose last 3 environments the vectorised kernels
+    weights they were given (float64). X and z stored as the controller passes them (B innermost, stack_columns) and,
+    as a user may pass them, row by row. Also at SMALL_BATCH + 3, whose last 3 environments the vectorised kernels
     leave to their scalar tail loops (INDUCTOR_OPTIONS)."""
     from hsuav_torch.approximators import MLP
-    from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
+    from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep, stack_columns
+
+    def draw(n: int) -> torch.Tensor:
+        t = torch.randn(n, B, dtype=torch.float64, generator=g)
+        return stack_columns(t.unbind(0)) if inputs == "batch_last" else t.T.contiguous()
 
     B, g = SMALL_BATCH + extra, torch.Generator().manual_seed(6)
     eager, fast = (MLP(4, 3, B, hidden=5, seed=2) for _ in range(2))
@@ -343,8 +348,7 @@ def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path, extra: int) -
     carry, weights = fast.adapted(), eager.adapted()
     with torch.no_grad():
         for _ in range(3):
-            X = torch.randn(B, 4, dtype=torch.float64, generator=g)
-            z = torch.randn(B, 3, dtype=torch.float64, generator=g)
+            X, z = draw(4), draw(3)
             carry, out = compiled(carry, X, z)
             weights, expected = period(eager, weights, X, z)
             torch.testing.assert_close(out, expected, rtol=1e-12, atol=1e-14)
@@ -352,6 +356,30 @@ def test_compiled_mlp_laws_update_the_batch_last_weights(tmp_path, extra: int) -
                 torch.testing.assert_close(carry[name], weights[name], rtol=1e-12, atol=1e-14)
                 assert carry[name].permute(1, 2, 0).is_contiguous(), name  # B innermost, as given
     assert weights["W"].abs().amax() > 0
+
+
+@pytest.mark.parametrize("batch", [3, 256])
+def test_approximator_inputs_are_stored_like_the_weights(batch: int) -> None:
+    """The controller's approximator inputs X and errors z (each step's) are [B, n] tensors with B innermost in memory
+    from SMALL_BATCH environments on, as the MLP's weights, and row by row below it: combined with batch-last weights,
+    inputs stored row by row made the compiled laws scalar loops that read them with a stride of n (B = 4096: 2.80
+    against 1.98 ms per period, docs/performance.md, session 16)."""
+    from hsuav_torch._lowering import SMALL_BATCH
+    from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
+
+    assert SMALL_BATCH == 256
+    cfg = ExperimentConfig()
+    cfg.sim.batch_size, cfg.sim.log_dt = batch, 0.0
+    cfg = as_experiment_config(cfg)
+    _, plant, ctrl, scenario, tr = build(cfg)
+    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1)
+    with torch.inference_mode():
+        tel = period.control(carry, table[0])["tel"]
+    for name in ("X2", "X3", "z2", "z3"):
+        n = tel[name].shape[1]
+        assert tel[name].shape == (batch, n)
+        assert tel[name].stride() == ((1, batch) if batch >= SMALL_BATCH else (n, 1)), name
+    torch.testing.assert_close(tel["z3"], torch.stack(tuple(tel["z3"].unbind(-1)), -1), rtol=0, atol=0)
 
 
 def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:

@@ -36,7 +36,9 @@ class Approximator(nn.Module):
 
     Parameters
     ----------
-    n_in, n_out : int, input and output sizes (X: [B, n_in], N and z: [B, n_out]).
+    n_in, n_out : int, input and output sizes (X: [B, n_in], N and z: [B, n_out]). From 256 environments on, the
+        controller passes X and z stored with B innermost in memory (``X.stride() == (1, B)``, like the MLP's
+        weights: ``hsuav_torch._lowering.stack_columns``): a subclass reshapes rather than views them.
     batch_size : int, B.
     gamma_w : float or Tensor [B], adaptation gain of the output weights W (Gamma_w = gamma_w I).
     sigma_w : float or Tensor [B], leakage of W (sigma- or e-modification).

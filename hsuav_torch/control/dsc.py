@@ -26,7 +26,7 @@ from .. import _checks
 from .._checks import describe
 from ..approximators import Approximator
 from ..errors import ConfigError
-from .._lowering import add_all
+from .._lowering import add_all, stack_columns
 from ..columns import stack_rows
 from ..vehicle.dynamics import WingedCone
 from ..vehicle.actuators import surfaces_beyond
@@ -293,7 +293,7 @@ class DynamicSurfaceController(nn.Module):
     def features(self, loop: str, ctx: dict) -> Tensor:
         """Scaled approximator input X [B, n_in] of ``loop``."""
         cols = [FEATURES[name](ctx) for name in self.loop_cfg[loop].inputs]
-        return torch.stack(cols, dim=-1) / self._scales[loop]
+        return stack_columns(cols) / self._scales[loop]
 
     # --- the control law -------------------------------------------------------------------------------
     def _inversion(self, x: VehicleState, a: Columns, fm: dict[str, Tensor], u_bar: ControlInput,
@@ -358,7 +358,7 @@ class DynamicSurfaceController(nn.Module):
             ctx["z1"] = z1
             a = tuple(rd - self.k1 * z for rd, z in zip(ref1_dot, z1))
             alpha_d, mu_d = self._inversion(xc, a, fm, u_bar, state)
-            X1, z1_t = self.features("loop1", ctx), torch.stack(z1, -1)
+            X1, z1_t = self.features("loop1", ctx), stack_columns(z1)
             minus_z1 = -z1_t
             approx1, w1 = self.approx["loop1"], weights["loop1"]
             n1 = approx1.output(w1, X1)
@@ -376,7 +376,7 @@ class DynamicSurfaceController(nn.Module):
         z2 = tuple(a - b for a, b in zip(x2, x2d))
         ctx["z2"] = z2
         f2 = tuple(d - bx for d, bx in zip((dx.alpha, dx.beta, dx.mu), matvec(b1, x3)))
-        X2, z2_t = self.features("loop2", ctx), torch.stack(z2, -1)
+        X2, z2_t = self.features("loop2", ctx), stack_columns(z2)
         approx2, w2 = self.approx["loop2"], weights["loop2"]
         n2, r2 = approx2.output(w2, X2), approx2.robust(w2, X2, z2_t)
         x3_bar = matvec(b1_inverse_rows(xc.alpha, xc.beta), tuple(
@@ -384,7 +384,7 @@ class DynamicSurfaceController(nn.Module):
         x3d = _started(state, state.x3d, x3_bar)
         x3d_dot = self.filter3.rate(x3d, x3_bar)
         z3 = tuple(a - b for a, b in zip(x3, x3d))
-        X3, z3_t = self.features("loop3", ctx), torch.stack(z3, -1)
+        X3, z3_t = self.features("loop3", ctx), stack_columns(z3)
         approx3, w3 = self.approx["loop3"], weights["loop3"]
         n3, v3 = approx3.output(w3, X3), approx3.robust(w3, X3, z3_t)
         rhs = tuple(-self.k3 * z - d + xd - bz - n - v for z, d, xd, bz, n, v in zip(
