@@ -13,7 +13,7 @@ inductor fuses into the period's loops over the batch:
 * :func:`small_sum`: sums over a few entries as additions (as reductions inductor parallelised the MLP's 8 hidden
   units with an OpenMP barrier per environment: 15 ms of a 17 ms controller step at B = 4096);
 * :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory), and
-  :func:`stack_columns`, the same layout for the approximators' inputs and errors;
+  :func:`stack_columns` and :func:`with_ones_column`, the same layout for the approximators' inputs and errors;
 * :func:`repeat`: a loop whose body is traced and compiled once, a ``while_loop`` (RK4's four stages: one derivative
   evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
@@ -45,7 +45,7 @@ from torch.utils._filelock import FileLock
 
 __all__ = ["compiled", "PrecompiledStep", "structure_key", "default_cache_dir", "INDUCTOR_OPTIONS", "SMALL_BATCH",
            "SMALL_BATCH_OPTIONS", "COLD_COMPILE_S", "small_sum", "add_all", "batch_last", "stack_columns",
-           "segment_lookup", "polynomial_columns", "register_polynomials", "repeat", "pick"]
+           "with_ones_column", "segment_lookup", "polynomial_columns", "register_polynomials", "repeat", "pick"]
 
 log = logging.getLogger(__name__)
 
@@ -353,6 +353,17 @@ def stack_columns(columns: Sequence[Tensor]) -> Tensor:
     if columns[0].shape[0] < SMALL_BATCH:
         return torch.stack(tuple(columns), -1)
     return torch.stack(tuple(columns), 0).movedim(0, -1)
+
+
+def with_ones_column(x: Tensor) -> Tensor:
+    """[x, 1] [B, n + 1] of x [B, n] (the MLP's input with its bias entry), in the layout :func:`stack_columns` gives:
+    at ``SMALL_BATCH`` or more environments a concatenation of the [n, B] transpose with a row of ones, viewed as
+    [B, n + 1]. (Written as a stack of x's columns and the ones instead, the compiled period at B = 4096 aborted
+    with a corrupted heap once loaded from disk, session 16; this form ran clean.)"""
+    ones = torch.ones_like(x[:, :1])
+    if x.shape[0] < SMALL_BATCH:
+        return torch.cat((x, ones), -1)
+    return torch.cat((x.mT, ones.mT), 0).mT
 
 
 # --- loops ------------------------------------------------------------------------------------------------------

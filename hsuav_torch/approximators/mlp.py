@@ -11,7 +11,7 @@ from torch import Tensor
 from .. import _checks
 from .._checks import Parameter
 from ..errors import ConfigError
-from .._lowering import batch_last, small_sum, stack_columns
+from .._lowering import batch_last, small_sum, with_ones_column
 from .base import Approximator
 
 __all__ = ["MLP", "ACTIVATIONS", "INITS", "hyperplane_init"]
@@ -147,7 +147,7 @@ class MLP(Approximator):
 
     def _hidden(self, X: Tensor, V: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(Xb = [X; 1] [B, n_in + 1], a = V^T Xb, S(a), S'(a) [B, n_h]) at the hidden weights V."""
-        xb = stack_columns((*X.unbind(-1), torch.ones_like(X[:, 0])))  # [B, n_in + 1], stored as V
+        xb = with_ones_column(X)  # [B, n_in + 1]
         a = small_sum(xb.unsqueeze(-1) * V, 1)  # V^T Xb (elementwise products: fusable, no batched GEMM)
         return (xb, a, *self._activation(a))
 
