@@ -191,11 +191,19 @@ def _forget_vector_isa() -> None:
     """Clear inductor's caches of the CPU's vector instruction sets. inductor fills them the first time it asks, under
     the options then in force, and keeps them for the process: after a step compiled or loaded with the small-batch
     options (``cpp.vec_isa_ok=False``), a large-batch step compiled in the same process was built without its
-    vectorised loops (B = 4096: 6.7 against 2.9 ms per period, session 13). Called before every compile and load."""
+    vectorised loops (B = 4096: 6.7 against 2.9 ms per period, session 13). Every class's cache: with only
+    ``VecAMX``'s cleared (sessions 13-15), ``VecAVX512`` kept the False it had cached under the small-batch options,
+    and the large-batch step's kernels were generated for AVX2's 8 lanes and built with the AVX-512 flags of 16: a
+    step so compiled ran slow in that process and corrupted the heap of every process that loaded it ("double free
+    or corruption", session 16). Called before every compile and load."""
     from torch._inductor import cpu_vec_isa
 
     cpu_vec_isa.valid_vec_isa_list.cache_clear()
-    cpu_vec_isa.VecAMX.__bool__.cache_clear()
+    for isa in {type(i) for i in cpu_vec_isa.supported_vec_isa_list}:
+        for cls in isa.__mro__:  # each class's cached checks (__bool__ of VecAMX, of VecAVX512, VecISA's __bool__impl)
+            for attr in vars(cls).values():
+                if hasattr(attr, "cache_clear"):
+                    attr.cache_clear()
 
 
 def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:

@@ -114,9 +114,13 @@ def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path) ->
 
     from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
 
-    def forget() -> None:
+    def forget() -> None:  # every cached check of every ISA class: the state of a fresh process
         cpu_vec_isa.valid_vec_isa_list.cache_clear()
-        cpu_vec_isa.VecAMX.__bool__.cache_clear()
+        for isa in {type(i) for i in cpu_vec_isa.supported_vec_isa_list}:
+            for cls in isa.__mro__:
+                for attr in vars(cls).values():
+                    if hasattr(attr, "cache_clear"):
+                        attr.cache_clear()
 
     forget()
     fresh = [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()]
