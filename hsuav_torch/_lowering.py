@@ -366,8 +366,8 @@ def stack_columns(columns: Sequence[Tensor]) -> Tensor:
 def with_ones_column(x: Tensor) -> Tensor:
     """[x, 1] [B, n + 1] of x [B, n] (the MLP's input with its bias entry), in the layout :func:`stack_columns` gives:
     at ``SMALL_BATCH`` or more environments a concatenation of the [n, B] transpose with a row of ones, viewed as
-    [B, n + 1]. (Written as a stack of x's columns and the ones instead, the compiled period at B = 4096 aborted
-    with a corrupted heap once loaded from disk, session 16; this form ran clean.)"""
+    [B, n + 1] (as fast as a stack of x's columns and the ones: inductor generates the same kernels for the laws),
+    below it the row-major ``torch.cat((x, 1), -1)``."""
     ones = torch.ones_like(x[:, :1])
     if x.shape[0] < SMALL_BATCH:
         return torch.cat((x, ones), -1)
