@@ -195,15 +195,38 @@ def _forget_vector_isa() -> None:
     ``VecAMX``'s cleared (sessions 13-15), ``VecAVX512`` kept the False it had cached under the small-batch options,
     and the large-batch step's kernels were generated for AVX2's 8 lanes and built with the AVX-512 flags of 16: a
     step so compiled ran slow in that process and corrupted the heap of every process that loaded it ("double free
-    or corruption", session 16). Called before every compile and load."""
+    or corruption", session 16). Called before every compile and load. Checking the instruction sets again builds a
+    test library per set (found in inductor's cache after the first time) and loads each in a child process, 2-7 s in
+    all: the children's answers are kept for the process (:func:`_remember_probes`)."""
     from torch._inductor import cpu_vec_isa
 
+    _remember_probes(cpu_vec_isa.VecISA)
     cpu_vec_isa.valid_vec_isa_list.cache_clear()
     for isa in {type(i) for i in cpu_vec_isa.supported_vec_isa_list}:
         for cls in isa.__mro__:  # each class's cached checks (__bool__ of VecAMX, of VecAVX512, VecISA's __bool__impl)
             for attr in vars(cls).values():
                 if hasattr(attr, "cache_clear"):
                     attr.cache_clear()
+
+
+_PROBED: dict[str, bool] = {}
+
+
+def _remember_probes(isa_class: type) -> None:
+    """Make ``isa_class._probe_load(path)`` (a child process that loads the test library ``path`` of an instruction set)
+    answer from :data:`_PROBED` for a library it has loaded before: a library's path names its source and flags, so
+    the answer cannot change within a process."""
+    probe = isa_class._probe_load
+    if getattr(probe, "remembered", False):
+        return
+
+    def remembered(self: Any, output_path: str) -> bool:
+        if output_path not in _PROBED:
+            _PROBED[output_path] = probe(self, output_path)
+        return _PROBED[output_path]
+
+    remembered.remembered = True  # type: ignore[attr-defined]
+    isa_class._probe_load = remembered
 
 
 def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:

@@ -138,6 +138,24 @@ def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path) ->
     assert [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()] == fresh
 
 
+def test_instruction_set_probes_are_remembered() -> None:
+    """Checking the CPU's instruction sets again before every compile and load (_forget_vector_isa) loads each set's
+    test library in a child process once per process, not every time: a probe's answer is kept by library path."""
+    from hsuav_torch import _lowering
+
+    class Probed:
+        calls: list[str] = []
+
+        def _probe_load(self, output_path: str) -> bool:
+            self.calls.append(output_path)
+            return output_path.endswith("ok.so")
+
+    _lowering._remember_probes(Probed)
+    _lowering._remember_probes(Probed)  # wrapped once
+    answers = [Probed()._probe_load(p) for p in ("/x/ok.so", "/x/bad.so", "/x/ok.so", "/x/bad.so")]
+    assert answers == [True, False, True, False] and Probed.calls == ["/x/ok.so", "/x/bad.so"]
+
+
 def test_structure_key_ignores_values_and_follows_structure() -> None:
     """The name of a compiled period's file: the same for other seeds, gains, uncertainty ranges and grid points
     (values the graph reads from tensors), another for another approximator, batch size or controller limit."""
