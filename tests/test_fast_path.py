@@ -401,7 +401,8 @@ def test_approximator_inputs_are_stored_like_the_weights(batch: int) -> None:
         n = tel[name].shape[1]
         assert tel[name].shape == (batch, n)
         assert tel[name].stride() == ((1, batch) if batch >= SMALL_BATCH else (n, 1)), name
-    torch.testing.assert_close(tel["z3"], torch.stack(tuple(tel["z3"].unbind(-1)), -1), rtol=0, atol=0)
+    x = carry.s.vehicle  # no sensor faults: the controller measures the state itself
+    torch.testing.assert_close(tel["z3"], torch.stack((x.p, x.q, x.r), -1) - tel["x3d"], rtol=0, atol=0)
 
 
 def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
