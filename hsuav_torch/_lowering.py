@@ -17,7 +17,8 @@ inductor fuses into the period's loops over the batch:
 * :func:`repeat`: a loop whose body is traced and compiled once, a ``while_loop`` (RK4's four stages: one derivative
   evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
-  kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing).
+  kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing),
+  with two fixes that shorten inductor's code generation and its check of the CPU's instruction sets done meanwhile.
   Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
 """
 
@@ -33,6 +34,7 @@ import operator
 import os
 import platform
 import sys
+import threading
 import time
 import types
 from pathlib import Path
@@ -158,7 +160,13 @@ class PrecompiledStep:
                                 fn._artifacts.guard_manager.check_verbose(fn.prepare_f_locals(self.step, *args)))
                 compiling = torch.compile(_call_step, fullgraph=True, dynamic=False,
                                           options={**self.options, "guard_filter_fn": _serialisable_guards})
-                fn = compiling.aot_compile(((self.step, *args), {}))
+                _shorten_code_generation()
+                checking = _check_vector_isa_meanwhile() if self.options.get("cpp.vec_isa_ok") is not False else None
+                try:
+                    fn = compiling.aot_compile(((self.step, *args), {}))
+                finally:
+                    if checking is not None:
+                        checking.join()
                 tmp = path.with_suffix(f".{os.getpid()}.tmp")
                 fn.save_compiled_function(str(tmp))
                 os.replace(tmp, path)
@@ -227,6 +235,58 @@ def _remember_probes(isa_class: type) -> None:
 
     remembered.remembered = True  # type: ignore[attr-defined]
     isa_class._probe_load = remembered
+
+
+def _check_vector_isa_meanwhile() -> threading.Thread:
+    """Start inductor's check of the CPU's vector instruction sets (after :func:`_forget_vector_isa`) in a thread, and
+    return it. In a fresh inductor cache the check builds a test library per instruction set, 11-12 s of g++ on the
+    2-core machine (session 17), which inductor does when it generates the first kernel, after tracing, functionalising
+    and lowering the period (~20 s of Python on one core): in a thread, on the other core, it is done by then. If
+    inductor asks before the thread has finished, it checks the sets itself; each set's build holds a file lock, so
+    neither builds a library twice."""
+    from torch._inductor import cpu_vec_isa
+
+    thread = threading.Thread(target=cpu_vec_isa.valid_vec_isa_list, name="hsuav-vector-isa-check", daemon=True)
+    thread.start()
+    return thread
+
+
+def _shorten_code_generation() -> None:
+    """Two fixes to torch's inductor (2.13) that cut its kernel code generation by a third to a half (B = 4096: 41-42
+    to 24-27 s, B = 1: 9-13 to 6 s; session 17) and leave the code it generates as it was (the same files, by content
+    hash). Applied once per process, before the first compile:
+
+    * ``DtypePropagationOpsHandler`` is a singleton whose ``__init__`` (~300 ``setattr`` and a ``dir``) runs again at
+      every construction, and inductor constructs it for every operation of every kernel (~51,000 at B = 4096). It
+      now runs again only when inductor's rule tables have changed size.
+    * ``ValueRanges.tighten`` intersects a CSE'd variable's value range with the range of another use of it by
+      building sympy ``Max`` and ``Min`` of the bounds, even when the two ranges are one and the same (99 % of the
+      ~22,000 calls at B = 1). Then it now returns the range itself, which is their intersection.
+    """
+    from torch._inductor import dtype_propagation, utils
+    from torch._inductor.codegen import common
+    from torch.utils._sympy.value_ranges import ValueRanges
+
+    handler = getattr(dtype_propagation, "DtypePropagationOpsHandler", None)
+    if handler is not None and not getattr(handler.__init__, "once", False):
+        build = handler.__init__
+
+        def init_once(self: Any) -> None:
+            tables = (len(utils.op_dtype_propagation_rules), len(common.pointwise_overrides_data))
+            if self.__dict__.get("_tables") != tables:
+                build(self)
+                self._tables = tables
+
+        init_once.once = True  # type: ignore[attr-defined]
+        handler.__init__ = init_once
+    if not getattr(ValueRanges.tighten, "once", False):
+        intersect = ValueRanges.tighten
+
+        def tighten(self: Any, other: Any) -> Any:
+            return self if self is other or self == other else intersect(self, other)
+
+        tighten.once = True  # type: ignore[attr-defined]
+        ValueRanges.tighten = tighten
 
 
 def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:

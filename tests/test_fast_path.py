@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import types
 
 import pytest
 import torch
@@ -105,14 +106,21 @@ class _TinyStep:
         return {"y": y}, {"total": y.sum()}
 
 
-def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path) -> None:
+def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path, monkeypatch) -> None:
     """inductor keeps which vector instruction sets the CPU has from the first time it asks: asked during a
     small-batch compile (scalar C++ only), it made a later large-batch compile in the same process scalar too (2.3x
-    slower at B = 4096). The large compile now sees the instruction sets a fresh process sees; and both steps return
-    their next carry, the one given left as it was."""
+    slower at B = 4096). The large compile now sees the instruction sets a fresh process sees, checked in a thread
+    of its own while the step is traced; and both steps return their next carry, the one given left as it was."""
+    import threading
+
     from torch._inductor import cpu_vec_isa
 
     from hsuav_torch._lowering import SMALL_BATCH, PrecompiledStep
+
+    checked_in: set[str] = set()  # the threads that checked an instruction set
+    check_build = cpu_vec_isa.VecISA.check_build
+    monkeypatch.setattr(cpu_vec_isa.VecISA, "check_build",
+                        lambda self, code: checked_in.add(threading.current_thread().name) or check_build(self, code))
 
     def forget() -> None:  # every cached check of every ISA class: the state of a fresh process
         cpu_vec_isa.valid_vec_isa_list.cache_clear()
@@ -136,6 +144,7 @@ def test_a_small_batch_compile_leaves_the_next_large_one_vectorised(tmp_path) ->
         assert torch.equal(nxt["y"], torch.linspace(0.5, 1.5, SMALL_BATCH) + 1.0)
         assert torch.equal(carry["y"], torch.ones(SMALL_BATCH))
     assert [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()] == fresh
+    assert "hsuav-vector-isa-check" in checked_in, checked_in
 
 
 def test_instruction_set_probes_are_remembered() -> None:
@@ -154,6 +163,43 @@ def test_instruction_set_probes_are_remembered() -> None:
     _lowering._remember_probes(Probed)  # wrapped once
     answers = [Probed()._probe_load(p) for p in ("/x/ok.so", "/x/bad.so", "/x/ok.so", "/x/bad.so")]
     assert answers == [True, False, True, False] and Probed.calls == ["/x/ok.so", "/x/bad.so"]
+
+
+def test_shortened_code_generation_answers_as_inductor_does() -> None:
+    """The two fixes to inductor's code generation (_shorten_code_generation) change its speed, not its answers: a
+    value range tightened by another is their intersection (``&``, what inductor computes), and the dtype rules'
+    handler is built once, again when a rule is added, and then answers for every operation."""
+    import torch._inductor.lowering  # noqa: F401  (registers the dtype rules, as a compile does)
+    from torch._inductor import dtype_propagation, utils
+    from torch._inductor.ops_handler import OP_NAMES
+    from torch._prims_common import ELEMENTWISE_TYPE_PROMOTION_KIND
+    from torch.utils._sympy.value_ranges import ValueRanges
+
+    from hsuav_torch import _lowering
+
+    _lowering._shorten_code_generation()
+    _lowering._shorten_code_generation()  # applied once
+    assert ValueRanges.tighten.once
+    a, b, c = ValueRanges(0.5, 0.5), ValueRanges(-1.0, 2.0), ValueRanges(0.0, 3.0)
+    pairs = [(a, a), (a, ValueRanges(0.5, 0.5)), (b, c), (c, b), (b, a), (ValueRanges.unknown(), b),
+             (b, ValueRanges.unknown()), (ValueRanges(0, 4), ValueRanges(2, 7))]
+    for x, y in pairs:
+        assert x.tighten(y) == (x & y), (x, y)
+    assert b.tighten(c) == ValueRanges(0.0, 2.0)
+
+    handler = dtype_propagation.DtypePropagationOpsHandler
+    first = handler()
+    rule = first.add
+    assert handler() is first and first.add is rule  # not rebuilt
+    assert not OP_NAMES - set(dir(first))
+    utils.register_op_dtype_propagation_rules("hsuav_probe_op", ELEMENTWISE_TYPE_PROMOTION_KIND.DEFAULT, None)
+    try:
+        half = types.SimpleNamespace(dtype=torch.float16)
+        assert handler().hsuav_probe_op(half, 2.0) == torch.float16  # rebuilt with the new rule
+    finally:
+        del utils.op_dtype_propagation_rules["hsuav_probe_op"]
+        delattr(first, "hsuav_probe_op")
+        handler()
 
 
 def test_structure_key_ignores_values_and_follows_structure() -> None:
