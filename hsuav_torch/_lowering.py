@@ -80,9 +80,9 @@ SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper":
                        "size_asserts": False}
 SMALL_BATCH = 256
 # s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch, inside a run (docs/performance.md, session 15: 36-38 s alone and 39-48 s inside runs at B = 1 to 192,
-# 50-57 s alone at B = 4096).
-COLD_COMPILE_S = {"small": 45.0, "large": 55.0}
+# large batch, inside a run (docs/performance.md, session 17: 35-40 s alone and 38-48 s inside runs at B = 1 to 192,
+# 43 s alone at B = 4096).
+COLD_COMPILE_S = {"small": 45.0, "large": 45.0}
 
 
 class PrecompiledStep:
