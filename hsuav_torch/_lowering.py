@@ -18,7 +18,7 @@ inductor fuses into the period's loops over the batch:
   evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
   kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing),
-  with two fixes that shorten inductor's code generation and its check of the CPU's instruction sets done meanwhile.
+  with two fixes that shorten inductor's code generation, and the CPU's instruction sets checked while it traces.
   Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
 """
 
@@ -263,11 +263,14 @@ def _shorten_code_generation() -> None:
       building sympy ``Max`` and ``Min`` of the bounds, even when the two ranges are one and the same (99 % of the
       ~22,000 calls at B = 1). Then it now returns the range itself, which is their intersection.
     """
-    from torch._inductor import dtype_propagation, utils
+    from torch._inductor import utils
     from torch._inductor.codegen import common
     from torch.utils._sympy.value_ranges import ValueRanges
 
-    handler = getattr(dtype_propagation, "DtypePropagationOpsHandler", None)
+    try:  # torch >= 2.6
+        from torch._inductor.dtype_propagation import DtypePropagationOpsHandler as handler
+    except ImportError:
+        handler = None
     if handler is not None and not getattr(handler.__init__, "once", False):
         build = handler.__init__
 
