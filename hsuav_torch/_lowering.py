@@ -220,21 +220,29 @@ def _forget_vector_isa() -> None:
 _PROBED: dict[str, bool] = {}
 
 
+def _patch_once(owner: type, name: str, wrap: Callable[[Callable], Callable]) -> None:
+    """Replace the method ``owner.<name>`` by ``wrap(method)``, once per process (the replacement is marked ``once``;
+    a second call finds it and leaves it)."""
+    method = getattr(owner, name)
+    if getattr(method, "once", False):
+        return
+    patched = wrap(method)
+    patched.once = True  # type: ignore[attr-defined]
+    setattr(owner, name, patched)
+
+
 def _remember_probes(isa_class: type) -> None:
     """Make ``isa_class._probe_load(path)`` (a child process that loads the test library ``path`` of an instruction set)
     answer from :data:`_PROBED` for a library it has loaded before: a library's path names its source and flags, so
     the answer cannot change within a process."""
-    probe = isa_class._probe_load
-    if getattr(probe, "remembered", False):
-        return
+    def remember(probe: Callable) -> Callable:
+        def remembered(self: Any, output_path: str) -> bool:
+            if output_path not in _PROBED:
+                _PROBED[output_path] = probe(self, output_path)
+            return _PROBED[output_path]
+        return remembered
 
-    def remembered(self: Any, output_path: str) -> bool:
-        if output_path not in _PROBED:
-            _PROBED[output_path] = probe(self, output_path)
-        return _PROBED[output_path]
-
-    remembered.remembered = True  # type: ignore[attr-defined]
-    isa_class._probe_load = remembered
+    _patch_once(isa_class, "_probe_load", remember)
 
 
 def _check_vector_isa_meanwhile() -> threading.Thread:
@@ -271,25 +279,20 @@ def _shorten_code_generation() -> None:
         from torch._inductor.dtype_propagation import DtypePropagationOpsHandler as handler
     except ImportError:
         handler = None
-    if handler is not None and not getattr(handler.__init__, "once", False):
-        build = handler.__init__
-
+    def build_once(build: Callable) -> Callable:
         def init_once(self: Any) -> None:
             tables = (len(utils.op_dtype_propagation_rules), len(common.pointwise_overrides_data))
             if self.__dict__.get("_tables") != tables:
                 build(self)
                 self._tables = tables
+        return init_once
 
-        init_once.once = True  # type: ignore[attr-defined]
-        handler.__init__ = init_once
-    if not getattr(ValueRanges.tighten, "once", False):
-        intersect = ValueRanges.tighten
+    def same_or(intersect: Callable) -> Callable:
+        return lambda self, other: self if self is other or self == other else intersect(self, other)
 
-        def tighten(self: Any, other: Any) -> Any:
-            return self if self is other or self == other else intersect(self, other)
-
-        tighten.once = True  # type: ignore[attr-defined]
-        ValueRanges.tighten = tighten
+    if handler is not None:
+        _patch_once(handler, "__init__", build_once)
+    _patch_once(ValueRanges, "tighten", same_or)
 
 
 def _serialisable_guards(entries: Sequence[Any]) -> list[bool]:
