@@ -18,7 +18,8 @@ inductor fuses into the period's loops over the batch:
   evaluation in the graph instead of four), and :func:`pick`, its body's per-iteration constants;
 * :class:`PrecompiledStep`: inductor's options per batch size, and a step compiled ahead of time once per structure,
   kept on disk and loaded by later runs (other parameter values, seeds, grids: no recompilation, no re-tracing),
-  with two fixes that shorten inductor's code generation, and the CPU's instruction sets checked while it traces.
+  with two fixes that shorten inductor's code generation, and the CPU's instruction sets checked while it traces;
+  its guards are checked in full on every call but those that follow the previous one with the carry it returned.
   Measured in ``benchmarks/closed_loop_throughput.py`` and ``docs/performance.md``.
 """
 
@@ -68,13 +69,15 @@ def compiled() -> bool:
 # OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
 # files (cpp_wrapper_build_separate: the wrapper at -O1), and the per-call cost of the graph's ~250 small buffers
 # cut: the C++ wrapper instead of Python allocating them, cats computed elementwise instead of as ~320 aliasing views
-# of their output (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile),
-# and no second per-call check of the ~70 input layouts (size_asserts; dynamo's tensor guards check them). Not
+# of their output (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile). Not
 # inductor's memory planning (one pool allocation for the graph's buffers instead of one each, used in sessions
 # 12-13): with a while_loop (:func:`repeat`) in the graph, torch 2.13's planner emits C++ that uses a pool outside
 # the scope it declares it in ("intermediates", its default) or a period with wrong values ("outputs"); without it
-# the period costs the same (0.196 against 0.194 ms at B = 1, session 14).
-INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False, "cpp.enable_loop_tail_vec": False}
+# the period costs the same (0.196 against 0.194 ms at B = 1, session 14). At every batch size no second per-call check
+# of the ~145 input layouts in the graph's wrapper (size_asserts; the guards check them, PrecompiledStep): at B = 4096
+# the Python wrapper's ~265 assert_size_stride calls per period cost ~0.05-0.2 ms (1.97-2.01 against 2.00-2.25 ms per
+# period, session 18).
+INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False, "cpp.enable_loop_tail_vec": False, "size_asserts": False}
 SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
                        "cpp_wrapper_build_separate": True, "force_pointwise_cat": True,
                        "size_asserts": False}
@@ -111,6 +114,19 @@ class PrecompiledStep:
     ``info`` says what the first call did: ``how`` (``"compiled"``, ``"loaded"``, ``"reused"`` within the process),
     ``seconds`` and ``path``; ``cold_compile_s`` is what a compile of it costs on the 2-core machine (s, measured:
     :data:`COLD_COMPILE_S`).
+
+    **Guards.** A call checks the guards (~1,700 checks over ~150 tensors: 0.04-0.07 ms at B = 1, a third of the
+    period, and 0.1-0.4 ms at B = 4096, where the period's kernels have just evicted the objects they read from the
+    caches; session 18) and raises if they fail, except a call that *follows* the previous one: its carry is the
+    carry the previous call returned (the very object, its layout the graph's), its other arguments are tensors of
+    the layouts (dtype, device, shape, strides) of the last checked call, the grad mode is the same, and a call with a
+    returned carry has passed the guards before (``checks`` counts the checked calls). That is every period of a run
+    after its second, as :func:`torch.compiler.set_stance`'s ``skip_guard_eval_unsafe`` skips them for a warmed-up
+    loop. What the guards would check then cannot have changed, as long as the step's own state (its attributes)
+    changes between calls only in value: its tensors written in place, or rebound to tensors of the same layout,
+    as :meth:`~hsuav_torch.sim.closed_loop.ControllerPeriod.prepare` does with the faults and the disturbance. A
+    carry edited or rebuilt by the host (a divergence record, :func:`~hsuav_torch.sim.closed_loop.own`, stuck
+    surfaces held) is another object: that call is checked in full.
     """
 
     _IN_PROCESS: dict[str, Any] = {}
@@ -121,8 +137,12 @@ class PrecompiledStep:
         self.cold_compile_s = COLD_COMPILE_S["small" if small else "large"]
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.info: dict[str, Any] = {}
+        self.checks = 0  # calls whose guards were checked in full
         self._fn: Any = None
         self._key: str | None = None
+        self._returned: Any = None  # the carry the last call returned
+        self._checked: tuple | None = None  # the layout of the last checked call's other arguments, and the grad mode
+        self._follows_checked = False  # whether a call with a returned carry has passed the guards
 
     def key(self, args: tuple) -> str:
         """The digest that names this step's file, for a call with ``args`` (computed once)."""
@@ -140,7 +160,21 @@ class PrecompiledStep:
             start = time.perf_counter()
             self._fn, how, path = self._prepare(args)
             self.info = {"how": how, "seconds": time.perf_counter() - start, "path": str(path)}
-        return self._fn(self.step, *args)
+        follows = args[0] is self._returned
+        layout = _layout(args[1:])
+        if not (follows and self._follows_checked and layout is not None and layout == self._checked):
+            self._check(args)
+            self._checked, self._follows_checked = layout, self._follows_checked or follows
+        result = self._fn.fn(self.step, *args)
+        self._returned = result[0]
+        return result
+
+    def _check(self, args: tuple) -> None:
+        """Check the guards of a call with ``args``; raise, saying which failed, rather than run a stale graph."""
+        self.checks += 1
+        if not self._fn.guard_check(self.step, *args):
+            failed = self._fn._artifacts.guard_manager.check_verbose(self._fn.prepare_f_locals(self.step, *args))
+            raise RuntimeError(f"the compiled step {self.info['path']} does not fit this call: {failed}")
 
     def _prepare(self, args: tuple) -> tuple[Any, str, Path]:
         key = self.key(args)
@@ -174,6 +208,14 @@ class PrecompiledStep:
                 how = "compiled"
         self._IN_PROCESS[key] = fn
         return fn, how, path
+
+
+def _layout(args: tuple) -> tuple | None:
+    """What the guards check of tensors ``args`` (dtype, device, shape, strides), with the grad mode; None if any is
+    not a tensor (such a call is always checked in full)."""
+    if not all(isinstance(a, Tensor) for a in args):
+        return None
+    return (torch.is_grad_enabled(), *((a.dtype, a.device, a.shape, a.stride()) for a in args))
 
 
 def _call_step(step: Callable, *args: Any) -> Any:

@@ -683,3 +683,28 @@ def test_a_bad_compile_mode_names_the_key() -> None:
     cfg.sim.compile = "sometimes"
     with pytest.raises(ConfigError, match="sim.compile"):
         H.simulate(cfg)
+
+
+def test_guards_are_checked_unless_a_call_follows_the_last(tmp_path) -> None:
+    """A compiled step checks its guards in full on every call except one that follows the previous call (its carry
+    the carry that call returned, its other arguments of the layouts last checked, a returned carry checked once):
+    a carry the host rebuilt is checked, and one, or an input, of another layout raises instead of running."""
+    from hsuav_torch._lowering import PrecompiledStep
+
+    step, x = _TinyStep(4), torch.linspace(-1.0, 1.0, 4)
+    run = PrecompiledStep(step, 4, cache_dir=tmp_path)
+    carry, y = {"y": torch.zeros(4)}, torch.zeros(4)
+    with torch.no_grad():
+        for _ in range(5):
+            carry, out = run(carry, x)
+            y = y * step.w + x
+        torch.testing.assert_close(carry["y"], y)
+        assert run.checks == 2  # the first call, and the first with a carry the step returned
+        carry, _ = run({"y": carry["y"].clone()}, x)  # a carry the host rebuilt
+        assert run.checks == 3
+        carry, _ = run(carry, x[:4])  # a view of the same layout: follows
+        assert run.checks == 3
+        with pytest.raises(RuntimeError, match="does not fit this call"):
+            run(carry, x.double())
+        with pytest.raises(RuntimeError, match="does not fit this call"):
+            run({"y": torch.zeros(8)[::2]}, x)
