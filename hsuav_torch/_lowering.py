@@ -108,7 +108,7 @@ class PrecompiledStep:
     uncertainty draws, weights, states) are not part of it: another seed, gain or parameter grid loads the same file,
     in ~1-3 s instead of the ~1-2 min of a compile, and starts simulating without tracing anything. A loaded step is
     used only if its guards (the layout of every tensor it reads, the Python values it was traced with) hold for the
-    run; else it is compiled again. Every call checks the guards and raises rather than run a stale graph.
+    run; else it is compiled again. A call whose guards fail raises rather than run a stale graph (below).
     Concurrent sweep jobs that need the same file compile it once (a file lock); the others wait and load it.
 
     ``info`` says what the first call did: ``how`` (``"compiled"``, ``"loaded"``, ``"reused"`` within the process),
@@ -197,7 +197,7 @@ class PrecompiledStep:
                 _shorten_code_generation()
                 checking = _check_vector_isa_meanwhile() if self.options.get("cpp.vec_isa_ok") is not False else None
                 try:
-                    fn = compiling.aot_compile(((self.step, *args), {}))
+                    fn = _aot_compile(compiling, (self.step, *args))
                 finally:
                     if checking is not None:
                         checking.join()
@@ -208,6 +208,24 @@ class PrecompiledStep:
                 how = "compiled"
         self._IN_PROCESS[key] = fn
         return fn, how, path
+
+
+def _aot_compile(compiling: Any, args: tuple) -> Any:
+    """``compiling.aot_compile`` of a call with ``args``, restarted as ``torch.compile`` restarts a trace when AOT
+    autograd's pass that turns the graph's Python floats into tensors (dynamo traces them as symbols) finds one it
+    must specialise after all: it records the float and raises ``TensorifyScalarRestartAnalysis``, which
+    ``torch.compile``'s frame compiler catches to trace again with the float a constant, and ``aot_compile`` (torch
+    2.13) lets through. Every run with sensor faults (``faults.sensor_noise``, ``faults.sensor_bias``) raised it: its
+    compile failed (found in session 18); it now traces twice (one float specialised, of value 0.0)."""
+    for _ in range(_RESTARTS):
+        try:
+            return compiling.aot_compile((args, {}))
+        except torch._dynamo.exc.TensorifyScalarRestartAnalysis:
+            log.info("tracing the controller period again with a float specialised (as torch.compile does)")
+    return compiling.aot_compile((args, {}))
+
+
+_RESTARTS = 2  # restarts of one compile at most (torch.compile allows 100; one has sufficed)
 
 
 def _layout(args: tuple) -> tuple | None:

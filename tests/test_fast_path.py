@@ -708,3 +708,28 @@ def test_guards_are_checked_unless_a_call_follows_the_last(tmp_path) -> None:
             run(carry, x.double())
         with pytest.raises(RuntimeError, match="does not fit this call"):
             run({"y": torch.zeros(8)[::2]}, x)
+
+
+@pytest.mark.slow
+def test_faults_and_disturbances_fly_the_eager_trajectory_with_guards_checked_once(tmp_path, monkeypatch) -> None:
+    """A run whose host rebinds the period's tensors every period (the moment disturbance) and at the faults' onset
+    (surface effectiveness and bias), and writes the sensor-noise time in place, flies the eager trajectory on the
+    compiled path (float64), with the guards checked in full on its first two periods only."""
+    from hsuav_torch._lowering import PrecompiledStep
+
+    monkeypatch.setenv("HSUAV_COMPILE_CACHE", str(tmp_path))
+    checked = []
+    check = PrecompiledStep._check
+    monkeypatch.setattr(PrecompiledStep, "_check", lambda self, args: (checked.append(1), check(self, args))[1])
+    runs = []
+    for compile_ in (False, True):
+        cfg = _cfg(compile_, duration=0.3)
+        cfg.sim.batch_size = 2
+        f = cfg.faults
+        f.onset_time, f.effectiveness, f.bias_deg = 0.1, {"left": 0.6}, {"right": 1.0}
+        f.sensor_noise, f.moment_amplitude, f.moment_start, f.moment_length = {"q": 0.01}, [0.0, 3.0e5, 0.0], 0.05, 0.1
+        runs.append(H.simulate(cfg))
+    eager, fast = runs
+    assert fast.info["compile"]["how"] == "compiled" and len(checked) == 2
+    torch.testing.assert_close(fast.signal("x"), eager.signal("x"), rtol=1e-10, atol=1e-12)
+    assert not torch.equal(eager.signal("x")[-1], eager.signal("x")[0])

@@ -339,7 +339,10 @@ class ControllerPeriod:
 
     def prepare(self, carry: PeriodCarry, t: float) -> PeriodCarry:
         """The host's part of the period at ``t`` (s), before it is called: the actuator faults at their onset, stuck
-        surfaces held where they stuck, the moment disturbance at ``t``. Returns the carry to call it with."""
+        surfaces held where they stuck, the moment disturbance at ``t``. Returns the carry to call it with: the same
+        object unless surfaces are held. The period's own objects change only in value (tensors written in place, or
+        rebound to tensors of the same layout), so that a compiled period's guards, once checked, still hold
+        (:class:`~hsuav_torch._lowering.PrecompiledStep`)."""
         self.faults.update(t, carry.s.actuators[:3])
         held = self.plant.hold_stuck(carry.s)
         self.plant.vehicle.disturbance = self.faults.disturbance(t)
