@@ -173,8 +173,8 @@ class PrecompiledStep:
         """Check the guards of a call with ``args``; raise, saying which failed, rather than run a stale graph."""
         self.checks += 1
         if not self._fn.guard_check(self.step, *args):
-            failed = self._fn._artifacts.guard_manager.check_verbose(self._fn.prepare_f_locals(self.step, *args))
-            raise RuntimeError(f"the compiled step {self.info['path']} does not fit this call: {failed}")
+            raise RuntimeError(f"the compiled step {self.info['path']} does not fit this call: "
+                               f"{_failed_guards(self._fn, self.step, args)}")
 
     def _prepare(self, args: tuple) -> tuple[Any, str, Path]:
         key = self.key(args)
@@ -191,7 +191,7 @@ class PrecompiledStep:
             else:
                 if fn is not None:
                     log.warning("%s does not fit this run (%s): compiling it again", path,
-                                fn._artifacts.guard_manager.check_verbose(fn.prepare_f_locals(self.step, *args)))
+                                _failed_guards(fn, self.step, args))
                 compiling = torch.compile(_call_step, fullgraph=True, dynamic=False,
                                           options={**self.options, "guard_filter_fn": _serialisable_guards})
                 _shorten_code_generation()
@@ -226,6 +226,11 @@ def _aot_compile(compiling: Any, args: tuple) -> Any:
 
 
 _RESTARTS = 2  # restarts of one compile at most (torch.compile allows 100; one has sufficed)
+
+
+def _failed_guards(fn: Any, step: Callable, args: tuple) -> Any:
+    """Which of the compiled ``fn``'s guards a call of ``step`` with ``args`` fails (dynamo's verbose answer)."""
+    return fn._artifacts.guard_manager.check_verbose(fn.prepare_f_locals(step, *args))
 
 
 def _layout(args: tuple) -> tuple | None:

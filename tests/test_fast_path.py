@@ -720,7 +720,12 @@ def test_faults_and_disturbances_fly_the_eager_trajectory_with_guards_checked_on
     monkeypatch.setenv("HSUAV_COMPILE_CACHE", str(tmp_path))
     checked = []
     check = PrecompiledStep._check
-    monkeypatch.setattr(PrecompiledStep, "_check", lambda self, args: (checked.append(1), check(self, args))[1])
+
+    def counted(self: PrecompiledStep, args: tuple) -> None:
+        checked.append(args)
+        check(self, args)
+
+    monkeypatch.setattr(PrecompiledStep, "_check", counted)
     runs = []
     for compile_ in (False, True):
         cfg = _cfg(compile_, duration=0.3)
