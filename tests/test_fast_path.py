@@ -290,10 +290,21 @@ def test_without_logging_only_per_environment_state_is_kept() -> None:
 
 # --- the formulations the compiled path traces, checked against the eager ones without compiling -------------
 
+def _take_traced_branches(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make the package take its ``torch.compile`` branches (written-out sums, where-chains, while_loops) in eager
+    mode, by patching its one switch, ``hsuav_torch._lowering.compiled``. Not ``torch.compiler.is_compiling``: a
+    while_loop run eagerly is traced by dynamo, whose table of tracing-state functions, built once per process
+    (``functools.cache``), would then hold the patch instead of ``is_compiling``, and every later compile in that
+    process fail ("torch.* op returned non-Tensor", CI of stop 29)."""
+    from hsuav_torch import _lowering
+
+    monkeypatch.setattr(_lowering, "compiled", lambda: True)
+
+
 @pytest.fixture
 def compiling(monkeypatch):
-    """Make the package take its ``torch.compile`` branches (written-out sums, where-chains) in eager mode."""
-    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    """The package's ``torch.compile`` branches in eager mode (:func:`_take_traced_branches`)."""
+    _take_traced_branches(monkeypatch)
 
 
 def _random_fit_arguments(n: int = 257) -> tuple[torch.Tensor, ...]:
@@ -308,7 +319,7 @@ def test_written_out_fits_equal_the_monomial_table(wrt, monkeypatch) -> None:
 
     args = _random_fit_arguments()
     dense = aero.evaluate_fits(*args, wrt=wrt)
-    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    _take_traced_branches(monkeypatch)
     written = aero.evaluate_fits(*args, wrt=wrt)
     for name, v in dense.items():
         torch.testing.assert_close(written[name], v, rtol=1e-12, atol=1e-14, msg=name)  # sums of terms up to ~1
@@ -322,7 +333,7 @@ def test_atmosphere_where_chain_equals_the_table_lookup(monkeypatch) -> None:
                    torch.tensor([11_019.0, 20_063.0, 32_162.0, 47_350.0, 51_413.0, 71_802.0, 80_500.0, 85_500.0],
                                 dtype=torch.float64)))
     ref = atmosphere(h)
-    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    _take_traced_branches(monkeypatch)
     out = atmosphere(h, check=False)
     for k in ref:
         torch.testing.assert_close(out[k], ref[k], rtol=1e-14, atol=0.0, msg=k)
@@ -377,7 +388,7 @@ def test_mlp_laws_lowered_equal_the_eager_ones(activation, modification, normali
     results = []
     for patched in (False, True):
         if patched:
-            monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+            _take_traced_branches(monkeypatch)
         net = MLP(4, 3, B, hidden=5, activation=activation, modification=modification, normalize=normalize, seed=2)
         net.W.copy_(0.3 * torch.randn(net.W.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))
         w0 = net.W.clone()
@@ -497,7 +508,7 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
     outs = []
     for patched in (False, True):
         if patched:
-            monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+            _take_traced_branches(monkeypatch)
         vehicle, plant, ctrl, scenario, tr = build(cfg)
         x0 = tr.x.expand(8, 12).contiguous() + 1e-3 * torch.randn(8, 12, dtype=torch.float64,
                                                                    generator=torch.Generator().manual_seed(2))
@@ -562,6 +573,32 @@ def test_compile_time_branches_live_in_the_lowering_module() -> None:
     found = sorted(str(p.relative_to(root)) for p in root.rglob("*.py")
                    if p.name != "_lowering.py" and "is_compiling" in p.read_text())
     assert found == []
+
+
+_TRACED_BRANCHES_THEN_COMPILE = """
+import sys
+import pytest, torch
+sys.path.insert(0, sys.argv[1])
+from test_fast_path import _take_traced_branches
+from hsuav_torch._lowering import repeat, segment_lookup
+
+with pytest.MonkeyPatch.context() as mp:
+    _take_traced_branches(mp)
+    (c,) = repeat(lambda i, c: (torch.add(c[0], 1.0),), (torch.zeros(3),), 3)  # a while_loop, traced by dynamo
+    assert c.tolist() == [3.0, 3.0, 3.0]
+f = torch.compile(lambda x: segment_lookup(x, (1.0,), (0.0, 2.0))[0], fullgraph=True, backend="eager")
+assert f(torch.tensor([0.5, 1.5])).tolist() == [0.0, 2.0]
+"""
+
+
+def test_taking_the_traced_branches_eagerly_leaves_later_compiles_working() -> None:
+    """A process whose first dynamo trace runs with the traced branches taken eagerly (a test's while_loop) still
+    compiles afterwards (in a fresh process: dynamo builds its tables once per process). With the patch on
+    ``torch.compiler.is_compiling`` instead, the compile fails."""
+    tests = os.path.dirname(os.path.abspath(__file__))
+    run = subprocess.run([sys.executable, "-c", _TRACED_BRANCHES_THEN_COMPILE, tests], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
 
 
 @pytest.mark.parametrize("batch", [1, 3])
@@ -638,7 +675,7 @@ def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) 
     x = H.named(H.VehicleState, tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g))
     u = H.named(H.ControlInput, tr.u.expand(B, 4) + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g))
     eager = H.stacked(plant.derivatives(x, u))
-    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    _take_traced_branches(monkeypatch)
     written = H.stacked(plant.derivatives(x, u))
     torch.testing.assert_close(written, eager, rtol=1e-10, atol=1e-12)  # sums in another order: 1e-11 relative
     plain = H.stacked(H.WingedCone("takeoff", B, H.UncertaintySpec({"x_cg": 0.1}), seed=3).derivatives(x, u))
