@@ -18,6 +18,10 @@ from hsuav_torch.experiment.simulation import as_experiment_config
 from hsuav_torch.experiment.grid import parameter_grid, point_config
 
 B = 2
+# A batch of several points and a run of one point agree to round-off, not bit for bit: their tensors take other
+# vector paths (AVX2, float64: 2e-16 apart in x after 0.2 s, and apart by their own size in quantities that are
+# round-off themselves, e.g. an unexcited beta's RMS, 1e-18 deg). Units: the metrics' (deg, deg/s, -), rad, m, m/s.
+ROUND_OFF = {"rtol": 1e-10, "atol": 1e-12}
 
 
 def _cfg(grid: dict, duration: float = 0.2) -> ExperimentConfig:
@@ -42,9 +46,9 @@ def test_grid_points_equal_separate_runs_with_the_same_seed() -> None:
     for g, run in enumerate(alone):
         rows = slice(g * B, (g + 1) * B)
         for name, v in run.metrics.items():
-            torch.testing.assert_close(batched.metrics[name][rows], v, rtol=1e-12, atol=0, equal_nan=True, msg=name)
-        torch.testing.assert_close(batched.signals["x"][:, rows], run.signals["x"], rtol=1e-12, atol=0)
-        torch.testing.assert_close(batched.signals["W3_env0"][:, g], run.signals["W3_env0"][:, 0], rtol=1e-12, atol=0)
+            torch.testing.assert_close(batched.metrics[name][rows], v, **ROUND_OFF, equal_nan=True, msg=name)
+        torch.testing.assert_close(batched.signals["x"][:, rows], run.signals["x"], **ROUND_OFF)
+        torch.testing.assert_close(batched.signals["W3_env0"][:, g], run.signals["W3_env0"][:, 0], **ROUND_OFF)
     # The values matter: the points differ from each other.
     assert len({round(float(r.metrics["alpha_rms_deg"].mean()), 12) for r in alone}) == 4
 
@@ -59,8 +63,8 @@ def test_a_grid_over_seeds_equals_separate_runs_of_each_seed() -> None:
         run = H.simulate(point_config(cfg, p))
         rows = slice(g * B, (g + 1) * B)
         for name, v in run.metrics.items():
-            torch.testing.assert_close(batched.metrics[name][rows], v, rtol=1e-12, atol=0, equal_nan=True, msg=name)
-        torch.testing.assert_close(batched.signals["V3_env0"][:, g], run.signals["V3_env0"][:, 0], rtol=1e-12, atol=0)
+            torch.testing.assert_close(batched.metrics[name][rows], v, **ROUND_OFF, equal_nan=True, msg=name)
+        torch.testing.assert_close(batched.signals["V3_env0"][:, g], run.signals["V3_env0"][:, 0], **ROUND_OFF)
     # seeds 0 and 7 fly different vehicles at the same k3
     assert not torch.equal(batched.metrics["alpha_rms_deg"][:B], batched.metrics["alpha_rms_deg"][2 * B:3 * B])
 
