@@ -54,12 +54,14 @@ def _mix(x: Tensor) -> Tensor:
     return x ^ (x >> 16)
 
 
-def hash32(*keys: Tensor | int) -> Tensor:
+def hash32(*keys: Tensor | int, start: Tensor | None = None) -> Tensor:
     """A 32-bit hash (int64 tensor in [0, 2**32)) of integer coordinates, broadcast together.
 
     Each key is an int or an int64 tensor of non-negative values; keys wider than 32 bits (a 64-bit seed)
-    enter as their low and high halves, so distinct keys below 2**63 give independent streams."""
-    h: Tensor | None = None
+    enter as their low and high halves, so distinct keys below 2**63 give independent streams. The keys are mixed
+    in one after another: ``hash32(*a, *b) == hash32(*b, start=hash32(*a))``, so the hash of keys that do not change
+    (a run's seed, environments and stream) is computed once and continued with those that do (time, channel)."""
+    h = start
     for k in keys:
         k = torch.as_tensor(k, dtype=torch.int64) if not isinstance(k, Tensor) else k.to(torch.int64)
         for part in (k & _M32, k >> 32):
@@ -69,14 +71,20 @@ def hash32(*keys: Tensor | int) -> Tensor:
     return h
 
 
-def uniform(*keys: Tensor | int, dtype: torch.dtype = torch.float64) -> Tensor:
-    """Uniform numbers in (0, 1) as a function of ``keys`` (see :func:`hash32`); shape: the keys' broadcast."""
-    return ((hash32(*keys).to(torch.float64) + 0.5) / 2.0**32).to(dtype)
+def _unit(h: Tensor, dtype: torch.dtype) -> Tensor:
+    """A 32-bit hash as a uniform number in (0, 1)."""
+    return ((h.to(torch.float64) + 0.5) / 2.0**32).to(dtype)
 
 
-def normal(*keys: Tensor | int, dtype: torch.dtype = torch.float64) -> Tensor:
-    """Standard normal numbers as a function of ``keys`` (Box-Muller of two uniforms drawn at the keys
-    extended by 0 and 1)."""
-    u1 = uniform(*keys, 0, dtype=torch.float64)
-    u2 = uniform(*keys, 1, dtype=torch.float64)
+def uniform(*keys: Tensor | int, start: Tensor | None = None, dtype: torch.dtype = torch.float64) -> Tensor:
+    """Uniform numbers in (0, 1) as a function of ``keys`` (see :func:`hash32`, also for ``start``); shape: the
+    keys' broadcast."""
+    return _unit(hash32(*keys, start=start), dtype)
+
+
+def normal(*keys: Tensor | int, start: Tensor | None = None, dtype: torch.dtype = torch.float64) -> Tensor:
+    """Standard normal numbers as a function of ``keys`` (and ``start``, see :func:`hash32`): Box-Muller of two
+    uniforms drawn at the keys extended by 0 and 1 (the keys' hash computed once for both)."""
+    h = hash32(*keys, start=start)
+    u1, u2 = _unit(hash32(0, start=h), torch.float64), _unit(hash32(1, start=h), torch.float64)
     return (torch.sqrt(-2.0 * torch.log(u1)) * torch.cos(2.0 * math.pi * u2)).to(dtype)

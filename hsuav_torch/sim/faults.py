@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from ..columns import columns
-from ..counter_rng import environment_indices, normal, seed_key
+from ..counter_rng import environment_indices, hash32, normal, seed_key
 from ..vehicle.state import STATE_NAMES, VehicleState, named, stacked
 
 __all__ = ["Faults", "FaultSpec", "SURFACES", "SENSOR_CHANNELS"]
@@ -85,8 +85,11 @@ class Faults:
         # the channels, or [] for one seed.
         key = torch.as_tensor(seed_key(seed), dtype=torch.int64, device=device)
         key = key.unsqueeze(-1) if key.dim() else key
-        self.noise_keys = (key, ids.to(device).unsqueeze(-1), _NOISE_STREAM,
-                           torch.arange(len(STATE_NAMES), device=device))
+        # The noise's keys that do not change in a run, hashed once: a period hashes on from there with its time and the
+        # channel (16 mixes of its int64 hash instead of 48: a compiled period's lowering and code generation of them
+        # took ~60 s at B = 2, session 18).
+        self.noise_start = hash32(key, ids.to(device).unsqueeze(-1), _NOISE_STREAM)  # int64 [B, 1]
+        self.noise_channels = torch.arange(len(STATE_NAMES), device=device)
         self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
         self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)
         self.has_disturbance = any(v != 0 for v in cfg.moment_amplitude)
@@ -122,9 +125,9 @@ class Faults:
         noise, a draw of (seed, environment, time of the last :meth:`update` to the microsecond, channel)."""
         if not self.has_sensor_faults:
             return x
-        seed, ids, stream, channel = self.noise_keys
         xt = x if isinstance(x, Tensor) else stacked(x)
-        noise = normal(seed, ids, stream, (self.time * 1e6).round().to(torch.int64), channel, dtype=xt.dtype)
+        time_us = (self.time * 1e6).round().to(torch.int64)
+        noise = normal(time_us, self.noise_channels, start=self.noise_start, dtype=xt.dtype)
         measured = xt + self.sensor_bias + self.noise_std * noise
         return measured if isinstance(x, Tensor) else named(VehicleState, measured)
 
