@@ -51,6 +51,19 @@ def deg(v: float) -> float:
 torch.set_num_threads(1)  # the tests run small batches, where one thread per worker is fastest
 
 
+@pytest.fixture(autouse=True)
+def no_compile_on_measured_cost(monkeypatch) -> None:
+    """In a test, ``sim.compile=auto`` compiles only a period it finds on disk, never on the eager periods' measured
+    cost: with both cores busy (two xdist workers) they measure 2-5x slower than alone, and a 3-s run would decide
+    that a compile (a minute or more, then) pays, its test's duration depending on its neighbours. The tests of the
+    fast path set ``sim.compile=true``; the decision itself is tested with a stand-in step
+    (``test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long``)."""
+    from hsuav_torch import _lowering
+
+    for size in _lowering.COLD_COMPILE_S:
+        monkeypatch.setitem(_lowering.COLD_COMPILE_S, size, math.inf)
+
+
 @pytest.fixture(scope="session")
 def shared_cache(tmp_path_factory, worker_id):
     """compute(key, fn): fn() once per test session, shared by every xdist worker through a locked file."""
