@@ -304,6 +304,29 @@ def test_per_element_weight_traces_can_be_left_out(tmp_path: Path) -> None:
     assert not any(re.match(r"weights/[WV]\d/", t) for t in tags)
 
 
+def test_figures_drawn_by_forked_workers_equal_those_drawn_in_the_run(tmp_path: Path) -> None:
+    """write_figures with two processes (forked workers) writes the very files paper_figures writes in this process,
+    for every job, and an error in a worker's figure is raised in the caller."""
+    import hsuav_torch as H
+    from hsuav_torch.experiment import figures
+
+    cfg = H.ExperimentConfig()
+    cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = 0.2, 2, 0.02
+    result = H.simulate(cfg)
+    jobs = [figures.FigureJob(result, tmp_path / f"forked{env}", f"env {env}", env) for env in (0, 1)]
+    paths = figures.write_figures(jobs, processes=2)
+    assert [list(p) for p in paths] == [list(figures.FIGURES)] * 2
+    for env, drawn in enumerate(paths):
+        alone = figures.paper_figures(result, tmp_path / f"alone{env}", env=env, title=f"env {env}")
+        assert list(alone) == list(drawn)
+        for name, path in drawn.items():
+            assert path == tmp_path / f"forked{env}" / f"{name}.png"
+            assert path.read_bytes() == alone[name].read_bytes(), (env, name)
+    del result.signals["x"]  # every figure that draws a state fails
+    with pytest.raises(KeyError):
+        figures.write_figures([figures.FigureJob(result, tmp_path / "broken")], processes=2)
+
+
 def test_a_figure_that_is_not_a_png_is_refused(tmp_path: Path) -> None:
     from hsuav_torch.experiment.tensorboard import TensorBoardLogger
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -117,8 +118,12 @@ def _files_are_valid(out: Path) -> list[str]:
 
 def test_an_interrupt_at_any_file_leaves_only_complete_files(tmp_path: Path, short_result, monkeypatch) -> None:
     """A second Ctrl-C can land while the outputs are written: interrupt just before each file would be renamed
-    into place, and in the middle of writing each one; what is there is always complete, metrics.json first."""
+    into place, and in the middle of writing each one; what is there is always complete, metrics.json first. The
+    figures drawn in the run's process, so that the k-th rename is the k-th file; then drawn by two workers, each
+    interrupted at its third figure (the interrupt reaches the run's process from the worker)."""
     cfg, result = short_result
+    cfg = copy.deepcopy(cfg)
+    cfg.logger.figure_processes = 1
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     full = tmp_path / "full"
     prepare_run_dir(full)
@@ -149,3 +154,26 @@ def test_an_interrupt_at_any_file_leaves_only_complete_files(tmp_path: Path, sho
             present = _files_are_valid(out)
             assert len(present) == k and set(present) <= set(complete)
             assert k == 0 or "metrics.json" in present
+    cfg.logger.figure_processes = 2
+    for where in ("before_rename", "while_writing"):
+        out = tmp_path / f"workers_{where}"
+        prepare_run_dir(out)
+        calls = {"n": 0, "pid": os.getpid()}
+
+        def interrupting_replace(src, dst, where=where):
+            if calls["pid"] != os.getpid():  # a worker's first rename: its own count
+                calls.update(n=0, pid=os.getpid())
+            calls["n"] += 1
+            if calls["n"] == 3 and "figures" in str(dst):
+                if where == "while_writing":
+                    with open(src, "r+b") as fh:
+                        fh.truncate(max(os.path.getsize(src) // 2, 1))
+                raise KeyboardInterrupt
+            return real_replace(src, dst)
+
+        monkeypatch.setattr(outputs.os, "replace", interrupting_replace)
+        with pytest.raises(KeyboardInterrupt):
+            write_outputs(cfg, result, resolved, out)
+        monkeypatch.setattr(outputs.os, "replace", real_replace)
+        present = _files_are_valid(out)
+        assert "metrics.json" in present and set(present) < set(complete)

@@ -56,6 +56,7 @@ CASES = [
     ("uncertainty.overrides", {"0": {"mass": -1.0}}, "multiplier >= 0"),
     ("vehicle.preset", "heavy", "one of"),
     ("logger.histograms", 0, "integer >= 1"),
+    ("logger.figure_processes", -1, "integer >= 0"),
     ("sim.envelope.alpha_max_deg", -5.0, "positive"),
     ("sim.envelope.mach_max", 1.0, "> sim.envelope.mach_min"),
     ("seed", 2**64, "[0, 2**63)"),

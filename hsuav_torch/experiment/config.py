@@ -176,6 +176,7 @@ class LoggerConfig:
     histograms: int = 50  # W3 histograms over the run
     flush_s: float = 5.0  # s of wall time between writes of the TensorBoard events while a run goes
     weight_elements: bool = True  # a trace per adapted weight (the multi-line W3 charts); false: histograms, norms
+    figure_processes: int = 0  # processes drawing the figures (forked, Linux): 0, one per CPU the run may use
 
 
 OBJECTIVE_CHANNELS = ("alpha", "beta", "mu", "gamma", "chi")  # tracked angles (deg); gamma, chi in flight-path mode
@@ -273,6 +274,9 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("controller.mu_max_deg", c.mu_max_deg, "in (0, 85) deg")
     if cfg.logger.histograms < 1:
         raise ConfigError("logger.histograms", cfg.logger.histograms, "an integer >= 1")
+    if not isinstance(cfg.logger.figure_processes, int) or cfg.logger.figure_processes < 0:
+        raise ConfigError("logger.figure_processes", cfg.logger.figure_processes,
+                          "an integer >= 0 (0: one per CPU the run may use; 1: drawn in the run's process)")
     if cfg.logger.flush_s < 0:
         raise ConfigError("logger.flush_s", cfg.logger.flush_s, "a number of seconds >= 0 (0: after every sample)")
     if not (isinstance(c.newton_iterations, int) and c.newton_iterations >= 1):

@@ -7,7 +7,12 @@ command and reference, and the W3 weights), plus bank, tracking errors and contr
 from __future__ import annotations
 
 import math
+import multiprocessing
+import signal
+import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import NamedTuple, Sequence
 
 import matplotlib
 
@@ -18,11 +23,12 @@ import matplotlib.backends.backend_agg  # noqa: E402,F401
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 from ..sim.result import SimResult  # noqa: E402
 from .outputs import write_atomic  # noqa: E402
 
-__all__ = ["paper_figures", "plot_states", "plot_controls", "plot_comparison"]
+__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "plot_states", "plot_controls", "plot_comparison"]
 
 _DEG = 180.0 / math.pi
 _LABELS = {
@@ -274,6 +280,25 @@ def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") ->
     return _finish(fig, path)
 
 
+_TRACKED = {"fig1_gamma": "gamma", "fig2_p": "p", "fig3_alpha": "alpha", "fig4_beta": "beta", "fig5_q": "q",
+            "fig6_r": "r", "fig_mu": "mu"}  # the tracking figures (paper numbering) and their channels
+_COMPANIONS = {"tracking_errors": _errors, "approximation": _approximation, "control_surfaces": plot_controls,
+               "states": plot_states}
+FIGURES = (*_TRACKED, "fig7_W3", *_COMPANIONS)  # what paper_figures writes, in this order
+# The figures, costliest first (the ten-panel states figure takes ~0.56 s, a tracking figure ~0.15 s; session 18),
+# so that a pool of processes drawing them ends together.
+_BY_COST = ("states", "control_surfaces", "fig7_W3", "approximation", "tracking_errors", *_TRACKED)
+
+
+def _figure(name: str, result: SimResult, path: Path, env: int, title: str) -> Path:
+    """Draw figure ``name`` (one of :data:`FIGURES`) of ``result`` for environment ``env`` into ``path``."""
+    if name in _TRACKED:
+        return _tracking(result, _TRACKED[name], env, path, title)
+    if name == "fig7_W3":
+        return _weights(result, "environment 0", path, title)  # the weights are logged for environment 0
+    return _COMPANIONS[name](result, path, env, title)
+
+
 def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "", fmt: str = "png"
                   ) -> dict[str, Path]:
     """The paper's Figs. 1-7 and companions for environment ``env``, as ``fmt`` files (png, pdf, svg); returns
@@ -283,16 +308,68 @@ def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "
     fig_mu, tracking_errors, approximation (N_i against the true Delta_i), control_surfaces, states.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    figs = {}
-    for name, ch in (("fig1_gamma", "gamma"), ("fig2_p", "p"), ("fig3_alpha", "alpha"), ("fig4_beta", "beta"),
-                     ("fig5_q", "q"), ("fig6_r", "r"), ("fig_mu", "mu")):
-        figs[name] = _tracking(result, ch, env, out_dir / f"{name}.{fmt}", title)
-    figs["fig7_W3"] = _weights(result, "environment 0", out_dir / f"fig7_W3.{fmt}", title)
-    figs["tracking_errors"] = _errors(result, out_dir / f"tracking_errors.{fmt}", env, title)
-    figs["approximation"] = _approximation(result, out_dir / f"approximation.{fmt}", env, title)
-    figs["control_surfaces"] = plot_controls(result, out_dir / f"control_surfaces.{fmt}", env, title)
-    figs["states"] = plot_states(result, out_dir / f"states.{fmt}", env, title)
-    return figs
+    return {name: _figure(name, result, out_dir / f"{name}.{fmt}", env, title) for name in FIGURES}
+
+
+class FigureJob(NamedTuple):
+    """The figures of one result (a run, or a grid point): :func:`paper_figures`'s arguments."""
+
+    result: SimResult
+    out_dir: Path
+    title: str = ""
+    env: int = 0
+    fmt: str = "png"
+
+
+def write_figures(jobs: Sequence[FigureJob], processes: int = 1) -> list[dict[str, Path]]:
+    """:func:`paper_figures` of every job, drawn by up to ``processes`` processes; returns each job's {name: path}.
+
+    More than one process (on Linux): the figures are drawn by processes forked from this one, which read the
+    results from the memory they share with it (nothing is copied or pickled), a figure at a time, the costliest
+    first; a grid's 72 figures take half as long on two cores (matplotlib draws under the GIL, so threads would not).
+    The workers use one torch thread (a forked process must not enter the parent's OpenMP pool) and ignore SIGINT
+    and SIGTERM: the run's own process decides what a signal stops (:class:`~hsuav_torch.experiment.app.StopOnSignal`);
+    an error in a figure is raised here, and the figures not yet started are dropped. Elsewhere, or with one
+    process, they are drawn here, one after another."""
+    for job in jobs:
+        job.out_dir.mkdir(parents=True, exist_ok=True)
+    tasks = [(j, name) for name in _BY_COST for j in range(len(jobs))]
+    processes = min(processes, len(tasks))
+    if processes <= 1 or sys.platform != "linux":
+        paths = [_draw(task, jobs) for task in tasks]
+    else:
+        pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_worker_started, initargs=(jobs,))  # forked: the jobs not pickled
+        try:
+            paths = list(pool.map(_draw_in_worker, tasks))
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    drawn = dict(zip(tasks, paths))
+    return [{name: drawn[j, name] for name in FIGURES} for j in range(len(jobs))]
+
+
+def _draw(task: tuple[int, str], jobs: Sequence[FigureJob]) -> Path:
+    """Figure ``task`` = (job index, figure name) of ``jobs``."""
+    j, name = task
+    job = jobs[j]
+    return _figure(name, job.result, job.out_dir / f"{name}.{job.fmt}", job.env, job.title)
+
+
+_WORKER_JOBS: Sequence[FigureJob] = ()  # in a figure worker: the jobs it draws from
+
+
+def _worker_started(jobs: Sequence[FigureJob]) -> None:
+    """A figure worker's start: its jobs, one torch thread, and the run's signals left to the run's process."""
+    global _WORKER_JOBS
+    _WORKER_JOBS = jobs
+    torch.set_num_threads(1)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+
+
+def _draw_in_worker(task: tuple[int, str]) -> Path:
+    """:func:`_draw` in a figure worker."""
+    return _draw(task, _WORKER_JOBS)
 
 
 def plot_comparison(groups: dict[str, dict[str, np.ndarray]], metrics: list[str], path: Path, title: str = "") -> Path:
