@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .experiment.figures import paper_figures
+from .experiment.figures import FigureJob, available_processes, write_figures
 from .experiment.trajectory import load_trajectory
 
 __all__ = ["main"]
@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hsuav-plot: --env {a.env} outside the run's {n_envs} environments", file=sys.stderr)
         return 2
     title = meta.get("title", "").replace("env 0", f"env {a.env}")
-    figs = paper_figures(result, a.out or a.run / "figures", env=a.env, title=title, fmt=a.format)
+    (figs,) = write_figures([FigureJob(result, a.out or a.run / "figures", title, a.env, a.format)],
+                            available_processes())
     print("\n".join(str(f) for f in figs.values()))
     return 0
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import pickle
 import signal
 import sys
@@ -34,7 +33,7 @@ from .grid import ParameterGrid, parameter_grid, point_config, point_result, poi
 from ..sim.result import SimResult
 from . import objective
 from .callbacks import stop_marker
-from .figures import FigureJob, write_figures
+from .figures import FigureJob, available_processes, write_figures
 from .outputs import prepare_run_dir, write_atomic, write_json
 from .provenance import provenance
 from .report import summarize
@@ -225,20 +224,12 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     jobs = [FigureJob(res, fig_dir, f"{cfg.scenario.name}, approximator={cfg.approximator.name}, "
                       f"B={cfg.sim.batch_size}, seed={cfg.seed}, env 0" + ("" if g is None else f", {grid.label(g)}"))
             for g, _, res, _, fig_dir in drawn]
-    figs = dict(zip((p[0] for p in drawn), write_figures(jobs, figure_processes(cfg.logger.figure_processes))))
+    figs = dict(zip((p[0] for p in drawn), write_figures(jobs, available_processes(cfg.logger.figure_processes))))
     loggers = dict(loggers or {})
     if cfg.logger.tensorboard:
         for g, point_cfg, res, point_summary, _ in parts:
             _write_tensorboard(point_cfg, res, point_summary, figs.get(g, {}), loggers.get(g), out_dir, grid, g)
     return summary
-
-
-def figure_processes(setting: int) -> int:
-    """The processes that draw a run's figures for ``logger.figure_processes`` = ``setting``: itself, or (0) one per
-    CPU this process may run on (its affinity: a cluster job's allocation, ``taskset``)."""
-    if setting:
-        return setting
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
 def _objective(cfg: ExperimentConfig, result: SimResult, pruned: dict | None) -> dict:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import signal
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -28,7 +29,8 @@ import torch  # noqa: E402
 from ..sim.result import SimResult  # noqa: E402
 from .outputs import write_atomic  # noqa: E402
 
-__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "plot_states", "plot_controls", "plot_comparison"]
+__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "available_processes", "plot_states", "plot_controls",
+           "plot_comparison"]
 
 _DEG = 180.0 / math.pi
 _LABELS = {
@@ -353,6 +355,14 @@ def _draw(task: tuple[int, str], jobs: Sequence[FigureJob]) -> Path:
     j, name = task
     job = jobs[j]
     return _figure(name, job.result, job.out_dir / f"{name}.{job.fmt}", job.env, job.title)
+
+
+def available_processes(setting: int = 0) -> int:
+    """The processes to draw figures with for ``logger.figure_processes`` = ``setting``: that many, or (0) one per
+    CPU this process may run on (its affinity: a cluster job's allocation, ``taskset``)."""
+    if setting:
+        return setting
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 
 
 _WORKER_JOBS: Sequence[FigureJob] = ()  # in a figure worker: the jobs it draws from
