@@ -59,7 +59,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
     from hsuav_torch._lowering import PrecompiledStep
-    from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
+    from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period, intra_op_threads
     from hsuav_torch.sim.result import SignalRecorder
 
     cfg = _cfg(batch, dtype, device)
@@ -70,7 +70,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
     run = PrecompiledStep(period, batch) if compiled else period
     row = table[0]
-    with torch.no_grad() if compiled else torch.inference_mode():
+    with intra_op_threads(batch), torch.no_grad() if compiled else torch.inference_mode():  # as simulate runs
 
         def loop(n: int) -> None:
             nonlocal carry

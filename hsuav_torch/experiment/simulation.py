@@ -4,19 +4,20 @@ and interruption."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
 import threading
 import time
 import typing
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import Tensor
 
-from .._lowering import PrecompiledStep
+from .._lowering import SMALL_BATCH, PrecompiledStep
 from ..control.dsc import DynamicSurfaceController
 from ..errors import ConfigError
 from ..sim.closed_loop import ControllerPeriod, own
@@ -33,7 +34,7 @@ from .config import ExperimentConfig, batch_size, compile_mode, env_ids, run_dur
 from .grid import ParameterGrid, parameter_grid
 from .instantiate import build_approximators, build_scenario
 
-__all__ = ["simulate", "as_experiment_config", "build", "command_limits", "controller_period"]
+__all__ = ["simulate", "intra_op_threads", "as_experiment_config", "build", "command_limits", "controller_period"]
 
 log = logging.getLogger(__name__)
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -230,6 +231,32 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
     """
     cfg = as_experiment_config(cfg)
     check_memory(cfg)
+    with intra_op_threads(batch_size(cfg)):
+        return _simulate(cfg, progress, stop, on_sample, on_screen)
+
+
+@contextlib.contextmanager
+def intra_op_threads(batch: int) -> Iterator[None]:
+    """A run of ``batch`` environments on one intra-op thread below :data:`~hsuav_torch._lowering.SMALL_BATCH`
+    (restored afterwards), as the compiled small-batch period's own kernels are. Its tensors are too small for
+    threads to pay, but BLAS threads its matrix products (the approximators' layers: ``aten::mm``) all the same,
+    and with the other cores busy (a second job of a sweep, the other worker of the tests) each product then waits
+    for a thread to be scheduled: 1.9 ms a product. An eager run of 1 s at B = 8 with the other core busy took 16.3 s
+    on two threads and 5.5 s on one; alone, 6.3 s on two (2-core AMD EPYC, session 19)."""
+    if batch >= SMALL_BATCH:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None, on_sample: Any, on_screen: Any
+              ) -> SimResult:
+    """:func:`simulate` of a validated ``cfg`` that fits the memory."""
     cfg, (vehicle, plant, ctrl, scenario, tr), screened = screened_build(cfg)
     if on_screen is not None and screened is not None:
         on_screen(screened["feasibility"].feasible)
