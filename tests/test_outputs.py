@@ -131,49 +131,40 @@ def test_an_interrupt_at_any_file_leaves_only_complete_files(tmp_path: Path, sho
     complete = _files_are_valid(full)
     n_atomic = sum(1 for f in complete if not f.startswith("tensorboard"))
     assert n_atomic >= 12 and "metrics.json" in complete
-    real_replace = os.replace
     for k in range(n_atomic):
         for where in ("before_rename", "while_writing"):
-            out = tmp_path / f"{where}_{k}"
-            prepare_run_dir(out)
-            calls = {"n": 0}
-
-            def interrupting_replace(src, dst, k=k, where=where):
-                calls["n"] += 1
-                if calls["n"] == k + 1:
-                    if where == "while_writing":
-                        with open(src, "r+b") as fh:  # a half-written file at the moment of the interrupt
-                            fh.truncate(max(os.path.getsize(src) // 2, 1))
-                    raise KeyboardInterrupt
-                return real_replace(src, dst)
-
-            monkeypatch.setattr(outputs.os, "replace", interrupting_replace)
-            with pytest.raises(KeyboardInterrupt):
-                write_outputs(cfg, result, resolved, out)
-            monkeypatch.setattr(outputs.os, "replace", real_replace)
-            present = _files_are_valid(out)
+            present = _interrupted_outputs(monkeypatch, cfg, result, resolved, tmp_path / f"{where}_{k}", where,
+                                           lambda n, dst, k=k: n == k + 1)
             assert len(present) == k and set(present) <= set(complete)
             assert k == 0 or "metrics.json" in present
     cfg.logger.figure_processes = 2
     for where in ("before_rename", "while_writing"):
-        out = tmp_path / f"workers_{where}"
-        prepare_run_dir(out)
-        calls = {"n": 0, "pid": os.getpid()}
-
-        def interrupting_replace(src, dst, where=where):
-            if calls["pid"] != os.getpid():  # a worker's first rename: its own count
-                calls.update(n=0, pid=os.getpid())
-            calls["n"] += 1
-            if calls["n"] == 3 and "figures" in str(dst):
-                if where == "while_writing":
-                    with open(src, "r+b") as fh:
-                        fh.truncate(max(os.path.getsize(src) // 2, 1))
-                raise KeyboardInterrupt
-            return real_replace(src, dst)
-
-        monkeypatch.setattr(outputs.os, "replace", interrupting_replace)
-        with pytest.raises(KeyboardInterrupt):
-            write_outputs(cfg, result, resolved, out)
-        monkeypatch.setattr(outputs.os, "replace", real_replace)
-        present = _files_are_valid(out)
+        present = _interrupted_outputs(monkeypatch, cfg, result, resolved, tmp_path / f"workers_{where}", where,
+                                       lambda n, dst: n == 3 and "figures" in dst)
         assert "metrics.json" in present and set(present) < set(complete)
+
+
+def _interrupted_outputs(monkeypatch, cfg, result, resolved: dict, out: Path, where: str, at) -> list[str]:
+    """write_outputs into ``out`` interrupted (KeyboardInterrupt) at the rename that ``at(n, dst)`` picks (n: the
+    rename's number in its process, from 1; a figure worker counts its own), just before it (``where``
+    "before_rename") or with its file cut in half ("while_writing"); returns the files left, each checked complete."""
+    prepare_run_dir(out)
+    real_replace = os.replace
+    calls = {"n": 0, "pid": os.getpid()}
+
+    def interrupting_replace(src, dst):
+        if calls["pid"] != os.getpid():  # the first rename in a figure worker (forked with this count)
+            calls.update(n=0, pid=os.getpid())
+        calls["n"] += 1
+        if at(calls["n"], str(dst)):
+            if where == "while_writing":
+                with open(src, "r+b") as fh:  # a half-written file at the moment of the interrupt
+                    fh.truncate(max(os.path.getsize(src) // 2, 1))
+            raise KeyboardInterrupt
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(outputs.os, "replace", interrupting_replace)
+    with pytest.raises(KeyboardInterrupt):
+        write_outputs(cfg, result, resolved, out)
+    monkeypatch.setattr(outputs.os, "replace", real_replace)
+    return _files_are_valid(out)
