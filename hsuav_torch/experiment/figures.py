@@ -332,14 +332,15 @@ def write_figures(jobs: Sequence[FigureJob], processes: int = 1) -> list[dict[st
     The workers use one torch thread (a forked process must not enter the parent's OpenMP pool) and ignore SIGINT
     and SIGTERM: the run's own process decides what a signal stops (:class:`~hsuav_torch.experiment.app.StopOnSignal`);
     an error in a figure is raised here, and the figures not yet started are dropped. Elsewhere, or with one
-    process, they are drawn here, one after another."""
+    process, they are drawn here, job by job in the order of :data:`FIGURES`."""
     for job in jobs:
         job.out_dir.mkdir(parents=True, exist_ok=True)
-    tasks = [(j, name) for name in _BY_COST for j in range(len(jobs))]
-    processes = min(processes, len(tasks))
+    processes = min(processes, len(jobs) * len(FIGURES))
     if processes <= 1 or sys.platform != "linux":
+        tasks = [(j, name) for j in range(len(jobs)) for name in FIGURES]
         paths = [_draw(task, jobs) for task in tasks]
     else:
+        tasks = [(j, name) for name in _BY_COST for j in range(len(jobs))]
         pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("fork"),
                                    initializer=_worker_started, initargs=(jobs,))  # forked: the jobs not pickled
         try:
