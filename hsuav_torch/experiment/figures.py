@@ -29,8 +29,8 @@ import torch  # noqa: E402
 from ..sim.result import SimResult  # noqa: E402
 from .outputs import write_atomic  # noqa: E402
 
-__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "available_processes", "plot_states", "plot_controls",
-           "plot_comparison"]
+__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "available_processes", "plot_states",
+           "plot_controls", "plot_comparison"]
 
 _DEG = 180.0 / math.pi
 _LABELS = {
@@ -309,8 +309,7 @@ def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "
     fig1_gamma, fig2_p, fig3_alpha, fig4_beta, fig5_q, fig6_r, fig7_W3 (paper numbering), and
     fig_mu, tracking_errors, approximation (N_i against the true Delta_i), control_surfaces, states.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return {name: _figure(name, result, out_dir / f"{name}.{fmt}", env, title) for name in FIGURES}
+    return write_figures([FigureJob(result, out_dir, title, env, fmt)])[0]
 
 
 class FigureJob(NamedTuple):

@@ -81,14 +81,11 @@ class Faults:
         sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         self.noise_std, self.sensor_bias = m * noise, m * sbias
         self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
-        # A tensor even for one seed (a value the compiled period reads, not a constant of its graph): [B, 1] against
-        # the channels, or [] for one seed.
-        key = torch.as_tensor(seed_key(seed), dtype=torch.int64, device=device)
-        key = key.unsqueeze(-1) if key.dim() else key
-        # The noise's keys that do not change in a run, hashed once: a period hashes on from there with its time and the
-        # channel (16 mixes of its int64 hash instead of 48: a compiled period's lowering and code generation of them
-        # took ~60 s at B = 2, session 18).
-        self.noise_start = hash32(key, ids.to(device).unsqueeze(-1), _NOISE_STREAM)  # int64 [B, 1]
+        # The noise's keys that do not change in a run (seed, environment, stream), hashed once: a period hashes on from
+        # there with its time and the channel (16 mixes of its int64 hash instead of 48: a compiled period's lowering
+        # and code generation of them took ~60 s at B = 2, session 18). A tensor the compiled period reads, [B, 1]
+        # against the channels.
+        self.noise_start = hash32(seed_key(seed), ids, _NOISE_STREAM).unsqueeze(-1).to(device)  # int64 [B, 1]
         self.noise_channels = torch.arange(len(STATE_NAMES), device=device)
         self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
         self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)
