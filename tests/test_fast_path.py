@@ -24,19 +24,45 @@ def _cfg(compile_: bool, duration: float = 0.2, log_dt: float = 0.01) -> Experim
     return cfg
 
 
+def _with_faults(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with surface faults from t = 0.1 s (left elevon at 60 %, right biased 1 deg), sensor noise on q and
+    a pitch-moment disturbance from 0.05 to 0.15 s."""
+    f = cfg.faults
+    f.onset_time, f.effectiveness, f.bias_deg = 0.1, {"left": 0.6}, {"right": 1.0}
+    f.sensor_noise, f.moment_amplitude, f.moment_start, f.moment_length = {"q": 0.01}, [0.0, 3.0e5, 0.0], 0.05, 0.1
+    return cfg
+
+
 @pytest.mark.slow
 def test_compiled_path_equals_eager_path(tmp_path, monkeypatch) -> None:
     """Both compiled periods (with the telemetry a logged run needs, and without) against the eager loop; other
-    seeds and parameter values reuse the compiled period, and another process loads it from disk."""
+    seeds and parameter values reuse the compiled period, and another process loads it from disk.
+
+    The logged run has faults and disturbances: its host rebinds the period's tensors every period (the moment
+    disturbance) and at the faults' onset (surface effectiveness and bias), and writes the sensor-noise time in place,
+    and it flies the eager trajectory (float64) with the guards checked in full on its first two periods only. (One
+    compile for both claims: each compile is a minute or more of the suite.)"""
+    from hsuav_torch._lowering import PrecompiledStep
+
     monkeypatch.setenv("HSUAV_COMPILE_CACHE", str(tmp_path))
-    eager, fast = H.simulate(_cfg(False)), H.simulate(_cfg(True))
-    assert eager.info["compile"] == {"how": "eager"} and fast.info["compile"]["how"] == "compiled"
-    torch.testing.assert_close(fast.signal("x"), eager.signal("x"), rtol=1e-10, atol=1e-12)
-    fast_unlogged = H.simulate(_cfg(True, log_dt=0.0))
-    assert fast_unlogged.info["compile"]["how"] == "compiled"  # fewer outputs: another structure
-    for r in (fast, fast_unlogged):
+    checked = []
+    check = PrecompiledStep._check
+
+    def counted(self: PrecompiledStep, args: tuple) -> None:
+        checked.append(args)
+        check(self, args)
+
+    monkeypatch.setattr(PrecompiledStep, "_check", counted)
+    faulty_eager, faulty_fast = (H.simulate(_with_faults(_cfg(c, duration=0.3))) for c in (False, True))
+    assert faulty_eager.info["compile"] == {"how": "eager"} and faulty_fast.info["compile"]["how"] == "compiled"
+    assert len(checked) == 2
+    torch.testing.assert_close(faulty_fast.signal("x"), faulty_eager.signal("x"), rtol=1e-10, atol=1e-12)
+    assert not torch.equal(faulty_eager.signal("x")[-1], faulty_eager.signal("x")[0])
+    eager, fast_unlogged = (H.simulate(_cfg(c, log_dt=0.0)) for c in (False, True))
+    assert fast_unlogged.info["compile"]["how"] == "compiled"  # fewer outputs, no faults: another structure
+    for r, ref in ((faulty_fast, faulty_eager), (fast_unlogged, eager)):
         for name in ("alpha_rms_deg", "mu_rms_deg", "effort_rms_deg", "rate_rms_deg_s"):
-            torch.testing.assert_close(r.metrics[name], eager.metrics[name], rtol=1e-8, atol=1e-14)
+            torch.testing.assert_close(r.metrics[name], ref.metrics[name], rtol=1e-8, atol=1e-14)
     # Another seed in the same process reuses the compiled period, with its own vehicles and weights.
     other = [_cfg(c, log_dt=0.0) for c in (False, True)]
     for cfg in other:
@@ -747,31 +773,3 @@ def test_guards_are_checked_unless_a_call_follows_the_last(tmp_path) -> None:
             run({"y": torch.zeros(8)[::2]}, x)
 
 
-@pytest.mark.slow
-def test_faults_and_disturbances_fly_the_eager_trajectory_with_guards_checked_once(tmp_path, monkeypatch) -> None:
-    """A run whose host rebinds the period's tensors every period (the moment disturbance) and at the faults' onset
-    (surface effectiveness and bias), and writes the sensor-noise time in place, flies the eager trajectory on the
-    compiled path (float64), with the guards checked in full on its first two periods only."""
-    from hsuav_torch._lowering import PrecompiledStep
-
-    monkeypatch.setenv("HSUAV_COMPILE_CACHE", str(tmp_path))
-    checked = []
-    check = PrecompiledStep._check
-
-    def counted(self: PrecompiledStep, args: tuple) -> None:
-        checked.append(args)
-        check(self, args)
-
-    monkeypatch.setattr(PrecompiledStep, "_check", counted)
-    runs = []
-    for compile_ in (False, True):
-        cfg = _cfg(compile_, duration=0.3)
-        cfg.sim.batch_size = 2
-        f = cfg.faults
-        f.onset_time, f.effectiveness, f.bias_deg = 0.1, {"left": 0.6}, {"right": 1.0}
-        f.sensor_noise, f.moment_amplitude, f.moment_start, f.moment_length = {"q": 0.01}, [0.0, 3.0e5, 0.0], 0.05, 0.1
-        runs.append(H.simulate(cfg))
-    eager, fast = runs
-    assert fast.info["compile"]["how"] == "compiled" and len(checked) == 2
-    torch.testing.assert_close(fast.signal("x"), eager.signal("x"), rtol=1e-10, atol=1e-12)
-    assert not torch.equal(eager.signal("x")[-1], eager.signal("x")[0])
