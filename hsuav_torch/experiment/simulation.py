@@ -242,7 +242,7 @@ def intra_op_threads(batch: int) -> Iterator[None]:
     threads to pay, but BLAS threads its matrix products (the approximators' layers: ``aten::mm``) all the same,
     and with the other cores busy (a second job of a sweep, the other worker of the tests) each product then waits
     for a thread to be scheduled: 1.9 ms a product. An eager run of 1 s at B = 8 with the other core busy took 16.3 s
-    on two threads and 5.5 s on one; alone, 6.3 s on two (2-core AMD EPYC, session 19)."""
+    on two threads and 5.1 s on one; alone, 6.3 s on two (2-core AMD EPYC, session 19)."""
     if batch >= SMALL_BATCH:
         yield
         return
