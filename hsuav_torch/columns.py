@@ -12,7 +12,7 @@ from typing import Callable, Sequence, TypeVar
 import torch
 from torch import Tensor
 
-__all__ = ["columns", "map_columns", "rows", "stack_rows", "State"]
+__all__ = ["columns", "map_columns", "stack_rows", "State"]
 
 State = TypeVar("State", Tensor, tuple)  # a signal [B, n], or the tuple of its n columns [B]
 
@@ -29,11 +29,6 @@ def map_columns(fn: Callable[..., Tensor], *states: State) -> State:
         return fn(*states)
     out = tuple(fn(*entries) for entries in zip(*states))
     return type(states[0])(*out) if hasattr(states[0], "_fields") else out
-
-
-def rows(m: Tensor) -> tuple[tuple[Tensor, ...], ...]:
-    """The entries [B] of a batch of small matrices ``m`` [B, n, k], row by row: ``rows(m)[i][j] = m[:, i, j]``."""
-    return tuple(r.unbind(-1) for r in m.unbind(-2))
 
 
 def stack_rows(m: Sequence[Sequence[Tensor]]) -> Tensor:

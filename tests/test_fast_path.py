@@ -504,11 +504,11 @@ def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
 
 
 def test_closed_form_3x3_solve_matches_lapack_and_zeroes_singular_systems() -> None:
-    from hsuav_torch.columns import rows
     from hsuav_torch.control.dsc import solve3 as solve3_entries
 
     def solve3(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return torch.stack(solve3_entries(rows(a), b.unbind(-1)), -1)
+        entries = tuple(r.unbind(-1) for r in a.unbind(-2))  # a[:, i, j] as entries[i][j]
+        return torch.stack(solve3_entries(entries, b.unbind(-1)), -1)
 
     g = torch.Generator().manual_seed(1)
     a = torch.randn(64, 3, 3, dtype=torch.float64, generator=g)

@@ -30,7 +30,7 @@ from .. import _lowering
 
 __all__ = [
     "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives",
-    "cm_rudder", "evaluate_fits",
+    "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
 ]
 
@@ -276,14 +276,6 @@ def control_derivative_columns(a: Tensor, M: Tensor, dl: Tensor, dr_elevon: Tens
     deflection of the left elevon, the right elevon and the rudder, each shaped like ``a``."""
     parts = [_FITS.columns(a, M, dl, dr_elevon, drud, wrt=slot, cols=_CONTROL) for slot in (2, 3, 4)]
     return dict(zip(COEFFS, zip(*parts)))
-
-
-def cm_rudder(a: Tensor, M: Tensor, d: Tensor) -> Tensor:
-    """Cm_dr(a, M, d) as printed (a, d in deg)."""
-    return _CM_RUDDER(a, M, d)[..., 0]
-
-
-_CM_RUDDER = _PolySet("cm_rudder", [_parse(_RUDDER["Cm"])], 3)
 
 
 def aero_groups(a: Tensor, M: Tensor, beta: Tensor, dl: Tensor, dr_elevon: Tensor, drud: Tensor
