@@ -468,7 +468,7 @@ def test_approximator_inputs_are_stored_like_the_weights(batch: int) -> None:
     """The controller's approximator inputs X and errors z (each step's) are [B, n] tensors with B innermost in memory
     from SMALL_BATCH environments on, as the MLP's weights, and row by row below it: combined with batch-last weights,
     inputs stored row by row made the compiled laws scalar loops that read them with a stride of n (B = 4096: 2.80
-    against 1.98 ms per period, docs/performance.md, session 16)."""
+    against 1.98 ms per period: docs/performance.md, "Why the fast path is built as it is")."""
     from hsuav_torch._lowering import SMALL_BATCH
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
 
