@@ -1,13 +1,13 @@
 """A TensorBoard event file written in the calling thread, with a vectorised CRC-32C.
 
 tensorboard's own writer (``EventFileWriter``) hands every event to a thread that computes the records' masked
-CRC-32C in pure Python (0.34 ms per 3 kB) while holding the GIL, and a run that logs a ~4 kB sample every 10th
-controller period waited for it: logging then doubled a compiled run at B = 1 (docs/performance.md, session 12).
-Here the record is written where the event is made, and the checksum is a few NumPy operations (0.09 ms per 4 kB):
+CRC-32C in pure Python while holding the GIL, and a run that logs a ~4 kB sample every 10th controller period
+waits for it (docs/performance.md, "Logging on and off"). Here the record is written where the event is made, and the
+checksum is a few NumPy operations:
 the CRC is linear over GF(2), so the register after a message is its initial value's part XOR every byte's part,
 and a byte's part depends on the byte and on how many bytes follow it. The tables are small (~40 kB), so that
-checksumming a sample does not evict a running period's caches (a table over every distance, 8 MB, was 3x faster
-alone and made the run slower). The file is the same TFRecord format (length, masked CRC of the length, data,
+checksumming a sample does not evict a running period's caches (a table over every distance, 8 MB, would). The
+file is the same TFRecord format (length, masked CRC of the length, data,
 masked CRC of the data).
 """
 
@@ -119,7 +119,7 @@ class EventFile:
     Events are serialised when they are added and written, with their checksums, at :meth:`flush` (the logger
     flushes every ``logger.flush_s`` seconds of wall time, and at the end of a run): a run's host code between two
     controller periods is then a few appends, and the checksums are computed together, with their tables and code in
-    the caches (computed per event between periods, one took ~3x as long as alone)."""
+    the caches (between periods, the period's kernels have evicted them)."""
 
     def __init__(self, log_dir: str | os.PathLike) -> None:
         self.log_dir = str(log_dir)

@@ -287,8 +287,8 @@ _TRACKED = {"fig1_gamma": "gamma", "fig2_p": "p", "fig3_alpha": "alpha", "fig4_b
 _COMPANIONS = {"tracking_errors": _errors, "approximation": _approximation, "control_surfaces": plot_controls,
                "states": plot_states}
 FIGURES = (*_TRACKED, "fig7_W3", *_COMPANIONS)  # what paper_figures writes, in this order
-# The figures, costliest first (the ten-panel states figure takes ~0.56 s, a tracking figure ~0.15 s; session 18),
-# so that a pool of processes drawing them ends together.
+# The figures, costliest first (the ten-panel states figure the costliest, a tracking figure among the cheapest;
+# docs/performance.md), so that a pool of processes drawing them ends together.
 _BY_COST = ("states", "control_surfaces", "fig7_W3", "approximation", "tracking_errors", *_TRACKED)
 
 

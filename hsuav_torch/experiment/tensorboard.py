@@ -172,8 +172,8 @@ class _SampleEncoding:
 
 class _FileWriter(FileWriter):
     """torch's ``FileWriter`` over an :class:`~.event_file.EventFile`: events written where they are made, with a
-    vectorised checksum, instead of through tensorboard's writer thread (whose pure-Python CRC, holding the GIL, cost a
-    logged run ~1 ms per sample)."""
+    vectorised checksum, instead of through tensorboard's writer thread (whose pure-Python CRC holds the GIL while the
+    run waits; docs/performance.md)."""
 
     def __init__(self, log_dir: str) -> None:  # not FileWriter's: it would open the threaded writer
         self.event_writer = EventFile(log_dir)
@@ -288,7 +288,7 @@ class TensorBoardLogger:
 
     def log_figure_png(self, tag: str, path: Path) -> None:
         """A PNG written by :mod:`.figures`, as the image ``figures/<tag>``: the file's bytes as they are (TensorBoard
-        shows PNG data; decoding the file and encoding it again cost ~55 ms a figure, session 15)."""
+        shows PNG data, so decoding the file and encoding it again would be wasted work)."""
         data = Path(path).read_bytes()
         if data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR" or len(data) < 26 or data[25] not in _PNG_CHANNELS:
             raise ValueError(f"{path} is not a PNG file")

@@ -28,8 +28,7 @@ def save_trajectory(result: SimResult, path: Path, title: str = "") -> Path:
     arrays = {"time": result.time.double().numpy(), "meta": np.array(json.dumps(meta))}
     arrays.update({f"signal/{k}": v.cpu().numpy() for k, v in result.signals.items()})
 
-    # Not compressed: the float signals compress by ~20 % only, and at ~12x the time (a 192-environment grid's 98 MB:
-    # 3.2 s compressed to 76 MB, 0.26 s stored; session 15).
+    # Not compressed: the float signals compress by ~20 % only, at many times the write time (docs/performance.md).
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:  # a file object: np.savez would append .npz to the temporary name
             np.savez(fh, **arrays)

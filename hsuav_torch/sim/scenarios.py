@@ -230,7 +230,7 @@ class EnvelopeParams(ManoeuvreParams):
     selects the vehicle, the controller's alpha limits and the uncertainty together. The sideslip doublet and the
     bank reversals fly where the elevons have travel left for roll (a reversal needs ~5 deg of differential elevon
     on top of the pitch trim): designs with them at alpha = 3-3.25 deg saturated one elevon in the reversal and lost
-    2-5 of 8 uncertain vehicles whatever the approximator (measured while the scenario was designed, session 9).
+    2-5 of 8 uncertain vehicles whatever the approximator.
     """
 
     alpha_steps_deg: list[list[float]] = field(default_factory=lambda: [[2.0, 1.5], [7.0, 3.0], [12.0, 2.25]])
@@ -297,7 +297,7 @@ class ClimbTurnParams:
     gamma_final_deg : float, deg, default 0.75;  gamma_ramp : [t0, t1] (s), default [2, 14]
         flight-path angle ramp 0 -> gamma_final_deg over [t0, t1], held after.
     chi_final_deg : float, deg, default 1.0;  chi_ramp : [t0, t1] (s), default [5, 35]
-        heading ramp 0 -> chi_final_deg over [t0, t1] (about 20 deg of bank at Mach 15, DESIGN.md s. 3).
+        heading ramp 0 -> chi_final_deg over [t0, t1] (about 20 deg of bank at Mach 15, docs/plant.md#manoeuvre-limits).
     beta_steps_deg : list of [t (s), beta (deg)] pairs, default [] (beta = 0)
         sideslip command, piecewise constant. Not in the default: a sideslip doublet in the banked climb departs the
         vehicles (+-0.5 deg: the nominal one 0.9 s after the first step; +-0.1 deg: 4 of 4 moderate vehicles 1.6-2.3

@@ -157,7 +157,7 @@ def trim(plant: WingedCone | None = None, mach: float = 15.0, altitude: float = 
     it = 0
     for it in range(1, max_iter + 1):
         res = residual(z)
-        # The six Jacobian columns in one vectorised forward-mode pass (14x faster than six jvp calls at B = 32).
+        # The six Jacobian columns in one vectorised forward-mode pass, not six jvp calls (docs/performance.md).
         cols = torch.func.vmap(lambda v: torch.func.jvp(residual, (z,), (v,))[1])(directions)  # [6, B, 6]
         jac = cols.permute(1, 2, 0)  # [B, 6, 6]
         step, info = torch.linalg.solve_ex(jac, -res.unsqueeze(-1))
