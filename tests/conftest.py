@@ -1,4 +1,4 @@
-"""Shared fixtures: the test vectors of shared/test_vectors.md, a trimmed default vehicle, the examples on the path."""
+"""Shared fixtures: the test vectors of docs/sources/test_vectors.md, a trimmed default vehicle, the examples on the path."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import torch
 
 import hsuav_torch as H
 
-# shared/test_vectors.md (computed independently, float64, fits exactly as printed).
+# docs/sources/test_vectors.md (computed independently, float64, fits exactly as printed).
 TV_X = [3.352800000e04, 0.0, 0.0, 4.584457284e03, 1.745329252e-02, 5.235987756e-01, 3.490658504e-02,
         1.745329252e-02, 1.745329252e-01, 1.000000000e-01, 5.000000000e-02, -5.000000000e-02]
 TV_U = [-0.1308996939, 0.0436332313, 0.0523598776, 0.3]

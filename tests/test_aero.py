@@ -14,7 +14,7 @@ D = math.radians
 
 
 def test_test_vector_static() -> None:
-    # shared/test_vectors.md: alpha 2 deg, beta 1 deg, M 15, dL -5, dR -10, dr 3 deg.
+    # docs/sources/test_vectors.md: alpha 2 deg, beta 1 deg, M 15, dL -5, dR -10, dr 3 deg.
     c = H.aero_coefficients(torch.tensor(D(2.0), dtype=torch.float64), torch.tensor(D(1.0), dtype=torch.float64),
                             torch.tensor(15.0, dtype=torch.float64), torch.tensor(D(-5.0), dtype=torch.float64),
                             torch.tensor(D(-10.0), dtype=torch.float64), torch.tensor(D(3.0), dtype=torch.float64))

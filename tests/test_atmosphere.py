@@ -32,7 +32,7 @@ def test_us76_table(h: float, T: float, p: float, rho: float) -> None:
 
 
 def test_test_vectors() -> None:
-    # shared/test_vectors.md, computed independently.
+    # docs/sources/test_vectors.md, computed independently.
     a = H.atmosphere(torch.tensor([33_528.0, 47_000.0], dtype=torch.float64))
     assert a["density"].tolist() == pytest.approx([1.064747e-02, 1.496520e-03], rel=1e-6)
     assert a["speed_of_sound"].tolist() == pytest.approx([305.6305, 329.2098], rel=1e-6)

@@ -104,7 +104,7 @@ def test_paper_scenario_tracks_gamma() -> None:
     """The gamma ramp to 1 deg (4 moderate vehicles, seed 0, 30 s) ends within 0.005 deg of the command with a gamma
     RMS below 0.01 deg on every vehicle: measured 0.0005-0.002 deg and 0.0037-0.0057 deg. Tolerances a controller
     without step 1's approximator does not meet: with loop1 off the same vehicles end 0.003-0.016 deg off with an RMS
-    up to 0.021 deg (a lift error leaves a path bias that steps 2-3 cannot remove, DESIGN.md s. 3)."""
+    up to 0.021 deg (a lift error leaves a path bias that steps 2-3 cannot remove, docs/controller.md#step-1-flight-path)."""
     r = simulate(_cfg("mlp", scenario="paper", duration=30.0, batch=4, log_dt=0.1))
     assert r.metrics["diverged"].sum().item() == 0
     gamma = r.signal("x", "gamma")[-1]

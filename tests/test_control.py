@@ -45,7 +45,7 @@ def test_control_effectiveness_matches_forward_autodiff(corrections: bool) -> No
 
 
 def test_pitch_effectiveness_includes_cg_transfer() -> None:
-    """DESIGN.md s. 1: at Mach 15 the x_cg transfer cuts elevon pitch power by about 25 %."""
+    """docs/plant.md#control-effectiveness: at Mach 15 the x_cg transfer cuts elevon pitch power by about 25 %."""
     t = H.trim(H.WingedCone())
     with_cg = H.WingedCone().control_effectiveness(t.x, t.u)[0, 1, 0].item()
     plant0 = H.WingedCone()

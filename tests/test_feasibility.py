@@ -27,7 +27,7 @@ def _screen(plant: WingedCone, scenario: str, margin: float = D(1.0), duration: 
 
 def test_the_envelope_scenario_needs_the_take_off_vehicle() -> None:
     """alpha 1.5-3 deg: the take-off vehicle trims it (elevon -14.1 deg at 3 deg), the light one does not (it needs
-    -15.9 deg at 2 deg and -22.7 at 3, DESIGN.md s. 4)."""
+    -15.9 deg at 2 deg and -22.7 at 3, docs/plant.md#trim)."""
     assert bool(_screen(WingedCone("takeoff"), "envelope").feasible.all())
     f = _screen(WingedCone("light"), "envelope")
     assert f.n_infeasible == 1

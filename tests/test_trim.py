@@ -12,7 +12,7 @@ from hsuav_torch.vehicle.trim import turn_body_rates
 
 
 def test_level_trim_matches_test_vectors() -> None:
-    # shared/test_vectors.md (fits as printed, flat Earth): alpha 1.1540 deg, de -9.4862 deg, phi 0.25447.
+    # docs/sources/test_vectors.md (fits as printed, flat Earth): alpha 1.1540 deg, de -9.4862 deg, phi 0.25447.
     t = H.trim(H.WingedCone(aero_corrections=False), mach=15.0, altitude=33_528.0)
     assert math.degrees(t.alpha.item()) == pytest.approx(1.1540, abs=1e-4)
     assert math.degrees(t.delta_e.item()) == pytest.approx(-9.4862, abs=1e-4)
@@ -24,7 +24,7 @@ def test_level_trim_matches_test_vectors() -> None:
 
 def test_default_plant_trim_within_reported_range(trim_default) -> None:
     # winged_cone_data.md s. 8: alpha 0.81-1.15 deg and delta -6.7 to -9.4 deg for the light vehicle
-    # (round- to flat-Earth); DESIGN.md s. 4: alpha ~ 1.15 deg, de ~ -9.5 deg, phi ~ 0.25.
+    # (round- to flat-Earth); docs/plant.md#trim: alpha ~ 1.15 deg, de ~ -9.5 deg, phi ~ 0.25.
     assert 0.81 <= math.degrees(trim_default.alpha.item()) <= 1.16
     assert -9.5 <= math.degrees(trim_default.delta_e.item()) <= -6.7
     assert set(trim_default.residuals) == {"V_dot", "gamma_dot", "chi_dot", "alpha_dot", "beta_dot", "mu_dot",
@@ -64,7 +64,7 @@ def test_turning_trim_is_coordinated_and_steady() -> None:
     t = H.trim(plant, bank=bank)
     assert t.max_residual() < 1e-8
     V = t.x[0, 3].item()
-    # Level coordinated turn: turn rate ~ g tan(mu) / V; DESIGN.md s. 3: ~0.045 deg/s at 20 deg of bank.
+    # Level coordinated turn: turn rate ~ g tan(mu) / V; docs/plant.md#manoeuvre-limits: ~0.045 deg/s at 20 deg of bank.
     assert math.degrees(t.turn_rate.item()) == pytest.approx(math.degrees(9.80665 * math.tan(bank) / V), rel=0.02)
     assert math.degrees(t.turn_rate.item()) == pytest.approx(0.045, abs=0.002)
     rates = turn_body_rates(t.alpha, torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),

@@ -32,7 +32,7 @@ class Approximator(nn.Module):
     the buffers in place and :meth:`load_adapted` writes a run's weights back. No optimizer ever touches the weights: a run is simulated without autograd
     (``torch.inference_mode``), and where a gradient of a closed-loop cost with respect to the gains is
     taken (an analysis, with autograd on) it flows through the laws as the closed loop runs them. The laws are written for error dynamics
-    ``z_dot = -k z + Delta(X) - N(X) - v + ...`` (``shared/DESIGN.md`` s. 4): N approximates Delta.
+    ``z_dot = -k z + Delta(X) - N(X) - v + ...`` (docs/controller.md#adaptive-laws): N approximates Delta.
 
     Parameters
     ----------
@@ -45,7 +45,7 @@ class Approximator(nn.Module):
     modification : ``"sigma"`` (W_dot += -Gamma sigma W), ``"e"`` (-Gamma sigma |z| W) or ``"none"``.
     normalize : bool, divide the gains by 1 + |S|^2 (normalised adaptation).
     eta : float or Tensor [B], robust-term gain divisor (v = z (...)/eta).
-    c0 : float or Tensor [B], the constant of the robust term (1/2 in steps 1-2, 2 in step 3, DESIGN.md s. 4).
+    c0 : float or Tensor [B], the constant of the robust term (1/2 in steps 1-2, 2 in step 3, docs/controller.md#robust-terms).
     The gains, leakages, eta and c0 are stored as buffers [B] (one value per environment, e.g. the points of a
     parameter grid), so that a compiled period reads them as inputs: a new value needs no new graph.
     robust : bool, include the robust term (an ablation switch).

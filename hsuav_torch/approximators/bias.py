@@ -14,7 +14,7 @@ __all__ = ["AdaptiveBias"]
 class AdaptiveBias(Approximator):
     """N(X) = W^T S with the constant regressor S = [1]: W [B, 1, n_out] does not depend on X.
 
-    Law (DESIGN.md s. 4 with S = 1): ``W_dot = Gamma_w (z - sigma_w W)`` (e-modification: ``sigma_w |z|``);
+    Law (docs/controller.md#adaptive-laws with S = 1): ``W_dot = Gamma_w (z - sigma_w W)`` (e-modification: ``sigma_w |z|``);
     robust term ``v = z c0 / eta``, as the RBF's. Parameters as :class:`Approximator`; initial weights are zero.
     An RBF network with one centre of infinite width is the same approximator.
     """

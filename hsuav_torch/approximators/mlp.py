@@ -48,7 +48,7 @@ def hyperplane_init(n_in: int, hidden: int, gain: float, bias: float, generator:
 class MLP(Approximator):
     """N(X) = W^T S(V^T Xb), Xb = [X; 1], W [B, n_h, n_out], V [B, n_in + 1, n_h].
 
-    Laws as corrected in DESIGN.md s. 4, with S' = diag(dS/d.) at V^T Xb::
+    Laws as corrected in docs/controller.md#adaptive-laws, with S' = diag(dS/d.) at V^T Xb::
 
         W_dot = Gamma_w [(S - S' V^T Xb) z^T - sigma_w W]
         V_dot = Gamma_v [Xb z^T W^T S' - sigma_v V]

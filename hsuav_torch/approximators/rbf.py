@@ -25,7 +25,7 @@ def grid_centres(n_in: int, per_dim: int, span: float = 1.0) -> Tensor:
 class RBF(Approximator):
     """N(X) = W^T S(X), S_i = exp(-|X - c_i|^2 / w_i^2), W [B, n_c, n_out].
 
-    Law (DESIGN.md s. 4): ``W_dot = Gamma_w (S z^T - sigma_w W)``; robust term ``v = z c0 / eta``.
+    Law (docs/controller.md#adaptive-laws): ``W_dot = Gamma_w (S z^T - sigma_w W)``; robust term ``v = z c0 / eta``.
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ class FullyTunedRBF(Approximator):
     """N(X) = W^T S(X; c, w) with per-environment W [B, n_c, n_out], centres c [B, n_c, n_in], widths w [B, n_c].
 
     Laws from the first-order Taylor expansion of S in (c, w) about the estimates, the RBF analogue of
-    the multilayer laws of DESIGN.md s. 4 (S'_c c = sum_j dS_i/dc_ij c_ij, likewise for w)::
+    the multilayer laws of docs/controller.md#adaptive-laws (S'_c c = sum_j dS_i/dc_ij c_ij, likewise for w)::
 
         W_dot = Gamma_w [(S - S'_c c - S'_w w) z^T - sigma_w W]
         c_dot = Gamma_c [a_i dS_i/dc_i - sigma_c (c - c0)],   a = W z

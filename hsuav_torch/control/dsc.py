@@ -1,4 +1,4 @@
-"""Dynamic surface backstepping controller with adaptive neural approximators, batched (DESIGN.md s. 3).
+"""Dynamic surface backstepping controller with adaptive neural approximators, batched (docs/controller.md).
 
 Step 1 (flight-path mode): [gamma, chi] errors -> desired path rates -> nominal nonaffine inversion
 (mu_d from the lift direction, alpha_d by Newton on the nominal lift) + N1 + r1 -> x_bar_2d, filtered
@@ -43,7 +43,7 @@ Rows = tuple[Columns, ...]  # a matrix [B, n, k] as its entries [B], row by row
 
 
 def b1_rows(alpha: Tensor, beta: Tensor) -> Rows:
-    """b1 with [alpha, beta, mu]_dot = f2 + b1 [p, q, r] (DESIGN.md s. 1; det = -1/cos beta), as its entries [B];
+    """b1 with [alpha, beta, mu]_dot = f2 + b1 [p, q, r] (docs/controller.md#block-form; det = -1/cos beta), as its entries [B];
     alpha, beta: [B] (rad)."""
     sa, ca, sb, cb = torch.sin(alpha), torch.cos(alpha), torch.sin(beta), torch.cos(beta)
     tb, z, o = sb / cb, torch.zeros_like(alpha), torch.ones_like(alpha)
@@ -120,7 +120,7 @@ CONTROLLER_PARAMETERS = {"k1": False, "k2": False, "k3": False, "tau2": False, "
 
 @dataclass
 class ControllerParams:
-    """Dynamic surface backstepping controller (DESIGN.md s. 3).
+    """Dynamic surface backstepping controller (docs/controller.md).
 
     Gains in 1/s; time constants in s. The paper's l1 = 11, l2 = 13 are read as k2, k3.
     """
@@ -298,7 +298,7 @@ class DynamicSurfaceController(nn.Module):
     # --- the control law -------------------------------------------------------------------------------
     def _inversion(self, x: VehicleState, a: Columns, fm: dict[str, Tensor], u_bar: ControlInput,
                    previous: ControllerState) -> tuple[Tensor, Tensor]:
-        """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (DESIGN.md s. 3),
+        """Nominal nonaffine inversion: desired path rates a (2 columns [B]) -> (alpha_d, mu_d) [B] (docs/controller.md#step-1-flight-path),
         from the previous period's (``previous``) where it is undefined."""
         m, g, V, gam = self.model.mass, self.model.gravity, x.V, x.gamma
         y1 = m * V * a[0] + m * g * torch.cos(gam)

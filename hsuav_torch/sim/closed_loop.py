@@ -146,7 +146,7 @@ def tracking_errors(x: VehicleState, cmd: dict[str, Tensor], tel: dict[str, Tens
 def lumped_uncertainty(plant: ActuatedPlant, x: VehicleState, u0: ControlInput, tel: dict[str, Tensor]
                        ) -> tuple[Tensor, Tensor]:
     """(Delta2 [B, 3] rad/s, Delta3 [B, 3] rad/s^2): what the controller's nominal model leaves out of steps 2 and 3 in
-    this period, the terms its approximators N2, N3 estimate (DESIGN.md s. 4)::
+    this period, the terms its approximators N2, N3 estimate (docs/controller.md#adaptive-laws)::
 
         Delta2 = f2(x, u) - f2,nom(x^, u0)                      f2 = [alpha, beta, mu]_dot - b1 [p, q, r]
         Delta3 = f3(x, u) - f3,nom(x^, u0) - b2,nom(x^, u0) du  f3 = [p, q, r]_dot

@@ -2,7 +2,7 @@
 
 Source: S. Keshmiri, R. Colgren, M. Mirmirani, "Development of an Aerodynamic Database for a
 Generic Hypersonic Air Vehicle", AIAA 2005-6257, Section IV, hypersonic set (pp. 5-13), as
-transcribed in ``shared/winged_cone_data.md`` section 3 (checked there against all 243 printed
+transcribed in ``docs/sources/winged_cone_data.md`` section 3 (checked there against all 243 printed
 numbers and against two public codes). Conventions are those of NASA TM-102610 (Shaughnessy et al.
 1990, pp. 7-10): alpha ``a`` in deg inside the fits, beta in rad, deflections ``d`` in deg, elevons
 positive trailing edge up, rudder positive trailing edge left; the TM subscript ``de`` is the *left*

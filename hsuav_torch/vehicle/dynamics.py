@@ -86,7 +86,7 @@ class WingedCone:
     Description
     -----------
     Point-mass translational equations in wind axes and Euler's rotational equations in body axes
-    (``shared/DESIGN.md`` s. 1), with the Keshmiri 2005 hypersonic aerodynamic fits, the Wang-Stengel
+    (docs/plant.md#equations-of-motion), with the Keshmiri 2005 hypersonic aerodynamic fits, the Wang-Stengel
     thrust model and the US-1976 atmosphere. Each of the ``B`` environments carries its own
     multiplicative uncertainty on every physical parameter and aerodynamic coefficient group, and optionally the
     structured errors of :data:`.uncertainty.STRUCTURED_ERRORS` (terms the nominal model lacks).
@@ -139,7 +139,7 @@ class WingedCone:
     Sources
     -------
     NASA TM-102610 (Shaughnessy et al. 1990); AIAA 2005-6257 (Keshmiri, Colgren, Mirmirani);
-    ``shared/winged_cone_data.md`` (data with sources); presets in :mod:`.presets`.
+    ``docs/sources/winged_cone_data.md`` (data with sources); presets in :mod:`.presets`.
     """
 
     # Used only to draw the multipliers and errors when the plant is built (a compiled period's structure does not
@@ -361,7 +361,7 @@ class WingedCone:
                                    ) -> tuple[tuple[Tensor, ...], ...]:
         """b2 as its entries [B], row by row (rows p_dot, q_dot, r_dot; columns delta_e, delta_a, delta_r).
 
-        Analytic, from the derivative tables of the fits, with the x_cg transfer terms (DESIGN.md s. 1):
+        Analytic, from the derivative tables of the fits, with the x_cg transfer terms (docs/plant.md#control-effectiveness):
         pitch row qbar S [cbar dCm + x_cg (dCL cos alpha + dCD sin alpha)]/Iy, yaw row qbar S [b dCn + x_cg dCY]/Iz.
         A surface clipped at the fits' range has zero effectiveness, as in the plant.
         """
@@ -388,7 +388,7 @@ class WingedCone:
 
     # --- dynamics ---------------------------------------------------------------------------------
     def derivatives(self, x: Tensor | VehicleState, u: Tensor | ControlInput) -> Tensor | VehicleState:
-        """Time derivative of the state, DESIGN.md s. 1, in the form of ``x``.
+        """Time derivative of the state, docs/plant.md#equations-of-motion, in the form of ``x``.
 
         Parameters
         ----------

@@ -1,6 +1,6 @@
 """Mass, inertia, geometry and engine data of the winged-cone, with sources.
 
-Sources (tags as in ``shared/winged_cone_data.md``): S1 = NASA TM-102610 (Shaughnessy et al. 1990),
+Sources (tags as in ``docs/sources/winged_cone_data.md``): S1 = NASA TM-102610 (Shaughnessy et al. 1990),
 S2 = AIAA 2005-6257 (Keshmiri et al.), S3 = Zhang Yaokun, HUST M.Sc. thesis 2020, Table 2.1.
 Conversions: 1 ft = 0.3048 m, 1 slug ft^2 = 1.355818 kg m^2.
 """

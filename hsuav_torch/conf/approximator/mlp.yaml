@@ -1,5 +1,5 @@
-# The paper's multilayer NN in every step (eqs. 15-16, 22-24 as corrected in DESIGN.md s. 4).
-# Gains: the paper gives none; Gamma_w ~ 10, Gamma_v ~ 1 at a 2 ms step are the values DESIGN.md reports to work.
+# The paper's multilayer NN in every step (eqs. 15-16, 22-24 as corrected in docs/controller.md#corrections-to-the-paper).
+# Gains: the paper gives none; Gamma_w ~ 10, Gamma_v ~ 1 at a 2 ms step are the values docs/controller.md#adaptation-gains reports to work.
 #
 # Initial hidden weights V (hsuav_torch/approximators/mlp.py, MLP; docs/controller.md), per loop, under params:
 #   init        hyperplanes (default) | uniform

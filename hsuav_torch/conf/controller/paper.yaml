@@ -1,5 +1,5 @@
-# The paper's section 4 gains, l1 = 11, l2 = 13 read as k2 = 11, k3 = 13 (DESIGN.md s. 3, s. 4);
-# k1, tau2, tau3, the speed loop and the prefilter are the values DESIGN.md reports to fly the default vehicle.
+# The paper's section 4 gains, l1 = 11, l2 = 13 read as k2 = 11, k3 = 13 (docs/controller.md#gains);
+# k1, tau2, tau3, the speed loop and the prefilter are the values docs/controller.md#gains reports to fly the default vehicle.
 dt: 0.002
 k1: 0.5
 k2: 11.0
