@@ -1,7 +1,7 @@
 """The paper's multilayer neural network: both layers tuned by the sigma-modified laws (eqs. 15-16, 22-24).
 
 Its hidden units start at distinct points of their sigmoid, on hyperplanes with random directions
-(:func:`hyperplane_init`), so that their regressors differ; :class:`MLP` says why the former uniform draw made every unit learn the same thing."""
+(:func:`hyperplane_init`), so that their regressors differ and each unit learns a different share of the error."""
 
 from __future__ import annotations
 
@@ -56,28 +56,17 @@ class MLP(Approximator):
 
     Initialisation (``init``; W starts at zero, so N = 0 at t = 0, whatever V)
     ------------------------------------------------------------------------
-    The W-law's regressor of unit j is g(a_j) = S(a_j) - S'(a_j) a_j. Its first-order term cancels:
-    g(a) = 1/2 + a^3/24 + O(a^5) for the sigmoid (2 a^3/3 for tanh), flat about a = 0, a smooth step from 0 to 1
-    that reaches 0.09 / 0.91 only at a = -/+4 (steepest, dg/da = 0.16, at |a| = 2). The inputs X are centred on the
-    trim (the controller's features: alpha - alpha_trim, beta, delta_e - delta_e_trim, ...) and scaled to O(1), but
-    a flight visits a small part of that box (step 3 in the manoeuvre: |X| < 0.5, beta = 0). With V uniform in
-    +-0.5 (``init="uniform"``, the former default) |a_j| < 0.8 wherever the inputs go, so every unit's regressor is
-    0.50 +- 0.02 and nearly constant (its standard deviation over a 10 s manoeuvre < 0.002): every row of W
-    receives the same update Gamma_w z / 2 and the "MLP" is one adaptive bias repeated n_h times. A fan-in scaled
-    draw (LeCun, Glorot: |V| ~ 1/sqrt(n_in + 1)) keeps |a| below 1 just the same.
-
-    ``init="hyperplanes"`` (the default) puts the units at distinct points of their curve, like the centres of an
-    RBF along a: unit j's pre-activation is a_j = init_gain d_j^T X + b_j, a random direction d_j and biases b_j
-    spread evenly over (-init_bias, init_bias) (:func:`hyperplane_init`). With init_bias = 4 the units sit at
-    a = -3.5, -2.5, ..., +3.5 at the trim, where their regressors are 0.13, 0.25, ..., 0.87: each unit learns a
-    different share of z, and with init_gain = 1 (a hyperplane d_j^T X = -b_j at 0.5 to 3.5 units of X from the
-    trim) its regressor changes with X at up to 0.16 per unit of X, differently for every unit (the uniform draw:
-    below 0.01). The slope is kept at 1 because step 3's inputs include the measured elevon deflection
-    delta_e: a regressor that depends on it steeply closes a loop deflection -> N3 -> command -> deflection, and
-    with init_gain = 4 (hyperplanes across the box [-1, 1]) or 2 the elevon of a vehicle of the paper scenario
-    (``uncertainty=moderate``, seed 0, environment 3) went into a growing oscillation and the vehicle departed
-    (at 12 s and 27 s; at 1 and with the uniform draw it flies the 30 s). The draw is seeded like the uniform one
-    (``seed``; the same for every environment of a seed).
+    The W-law's regressor of unit j is g(a_j) = S(a_j) - S'(a_j) a_j, a smooth step from 0 to 1 in the unit's
+    pre-activation a_j, flat about a = 0 (g = 1/2 + a^3/24 + O(a^5) for the sigmoid). ``init="hyperplanes"`` (the
+    default) puts the units at distinct points of that step, like the centres of an RBF: a_j = init_gain d_j^T X +
+    b_j, with a random unit direction d_j and biases b_j spread evenly over (-init_bias, init_bias)
+    (:func:`hyperplane_init`; with the defaults a = -3.5, -2.5, ..., +3.5 at the trim, regressors 0.13, ..., 0.87),
+    so that each unit learns a different share of z. A small uniform or fan-in scaled draw keeps every |a_j| below 1
+    where a flight goes: all units then share one regressor (~1/2) and the MLP acts as one adaptive bias.
+    init_gain stays at 1 because step 3's inputs include the measured elevon deflection, and a regressor steep in it
+    closes a loop deflection -> N3 -> command -> deflection that can oscillate. The evidence for both is in
+    docs/controller.md, "Initial hidden weights of the MLP". The draw is seeded (``seed``; the same for every
+    environment of a seed).
 
     Parameters
     ----------
@@ -86,7 +75,7 @@ class MLP(Approximator):
     gamma_v, sigma_v : gain and leakage of V (float or Tensor [B]). sigma_v leaks V toward zero (the paper's law),
         so where z W is small the units drift back toward a = 0 (the common regressor 1/2) at the rate
         gamma_v sigma_v (0.01 1/s in steps 2 and 3).
-    init : ``"hyperplanes"`` (default) or ``"uniform"`` (V uniform in [-init_scale, init_scale], the former default).
+    init : ``"hyperplanes"`` (default) or ``"uniform"`` (V uniform in [-init_scale, init_scale]).
     init_scale : float >= 0, the uniform draw's bound (``init="uniform"`` only).
     init_gain : float > 0, 1/unit of X, the slope of each unit's pre-activation along its direction
         (``init="hyperplanes"``).
