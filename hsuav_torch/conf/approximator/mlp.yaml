@@ -5,8 +5,8 @@
 #   init        hyperplanes (default) | uniform
 #               hyperplanes: unit j's pre-activation a_j = init_gain d_j^T X + b_j, a random direction d_j and
 #               biases b_j spread evenly over (-init_bias, init_bias), so that the units' regressors S - S'a differ
-#               (0.13 ... 0.87 at the trim) and depend on X; uniform: V uniform in [-init_scale, init_scale] (the
-#               former default, under which every unit's regressor is 0.50 +- 0.02 and the units learn the same)
+#               (0.13 ... 0.87 at the trim) and depend on X; uniform: V uniform in [-init_scale, init_scale] (every
+#               unit's regressor then stays near 1/2 and the units learn the same)
 #   init_gain   float > 0, 1/unit of the scaled input X       default 1.0 (4 and 2 let a vehicle of the paper
 #               scenario depart: step 3's input delta_e closes a loop through N3; docs/controller.md)
 #   init_bias   float >= 0, pre-activation at the trim X = 0  default 4.0 (units at a = -3.5, -2.5, ..., 3.5)
