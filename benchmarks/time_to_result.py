@@ -9,7 +9,7 @@ temporary directory) and the NumPy per-environment loop measured before and afte
    cold: the run compiles its controller period (``sim.compile=auto``);
 2. the same command again: the compiled period is loaded from disk;
 3. a second sweep job: ``seed=7 controller.k2=12`` (other values, same structure), warm;
-4. the default run eager (``sim.compile=false``), the path every run took before compiled periods were kept;
+4. the default run eager (``sim.compile=false``), against which the compiled period's compile has to pay;
 5. the default run without trajectory logging (``sim.log_dt=0``: another structure, compiled), for the cost of
    logging.
 
