@@ -23,7 +23,10 @@ runs, by their other overrides), environments by index (metrics.json's ``env_ids
 where a file has none), and a pair counts where the environment is valid in both runs and the metric finite in both.
 Per metric: the mean paired difference (group - baseline), its 95 % confidence half-width (Student t with n - 1
 degrees of freedom over the n paired differences, the vehicles taken as independent), the per-seed mean
-differences and the number of vehicles where the group is lower.
+differences, the number of vehicles where the group is lower, and the paired t test's two-sided p-value corrected by
+Holm's step-down over every contrast of the paired tables (each group on each metric), with the half-width at the
+contrast's Holm-adjusted confidence level (:func:`holm_family`). The table also counts, per group, the chattering
+vehicles: valid vehicles whose surface-rate RMS is above :data:`CHATTER_RATE_DEG_S`.
 
 Metrics whose every value is round-off (|value| < ``ROUND_OFF`` in the metric's unit, e.g. the sideslip and bank
 errors of a purely longitudinal scenario) are left out of the box plots and the paired table, and the markdown
@@ -43,20 +46,28 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import yaml
+from scipy import stats
 
 from .errors import ArgumentError
 from .experiment.figures import plot_comparison
 
 __all__ = ["collect", "aggregate", "available_keys", "run_seed", "baseline_error", "paired_differences",
-           "t_quantile", "round_off_metrics", "write_outputs", "main", "ROUND_OFF"]
+           "t_quantile", "holm", "holm_family", "round_off_metrics", "write_outputs", "main", "ROUND_OFF",
+           "CHATTER_RATE_DEG_S", "chatter_count"]
 
 METRICS = ("alpha_rms_deg", "beta_rms_deg", "mu_rms_deg", "gamma_rms_deg", "chi_rms_deg", "V_rms",
            "alpha_max_abs_deg", "effort_rms_deg", "rate_rms_deg_s", "saturation_fraction", "delta3_rms_deg_s2",
-           "n3_error_rms_deg_s2", "n3_error_ratio", "delta2_rms_deg_s", "n2_error_rms_deg_s", "n2_error_ratio")
+           "n3_error_rms_deg_s2", "n3_error_ratio", "delta2_rms_deg_s", "n2_error_rms_deg_s", "n2_error_ratio",
+           "outside_omega_loop1", "outside_omega_loop2", "outside_omega_loop3")
+# deg/s: a vehicle whose surface-rate RMS (rate_rms_deg_s) is above this chatters. Twice the fleet's median on the
+# manoeuvre, and above what every approximator needs with its weights frozen in the attitude-mode studies, so that a
+# vehicle above it moves its surfaces more than tracking needs; 2.6 % of the actuators' rate limit (573 deg/s,
+# actuator.max_rate_deg_s), which no vehicle approaches (docs/benchmark_method.md).
+CHATTER_RATE_DEG_S = 15.0
 _IGNORED = {"seed", "sim.device", "sim.progress", "hydra.launcher.n_jobs"}
 _MISSING = "?"  # the label value of a --by key that a run does not have
 # A metric whose every value is below this (in its own unit: deg, deg/s, m/s, a fraction) carries no information:
@@ -241,12 +252,20 @@ def _label(values: dict[str, str]) -> str:
     return ", ".join(f"{k}={v}" for k, v in values.items()) or "all"
 
 
-def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str], dict[str, dict]]:
+def chatter_count(rates: Sequence[float], threshold_deg_s: float = CHATTER_RATE_DEG_S) -> int:
+    """The number of vehicles whose surface-rate RMS ``rates`` (deg/s, one per vehicle) is above ``threshold_deg_s``
+    (:data:`CHATTER_RATE_DEG_S`)."""
+    return sum(r > threshold_deg_s for r in rates)
+
+
+def aggregate(runs: list[dict], by: list[str] | None = None, chatter_deg_s: float = CHATTER_RATE_DEG_S
+              ) -> tuple[list[str], dict[str, dict]]:
     """(group keys, {group label: group}).
 
     A group has ``values`` (its value of each group key), ``runs``, ``seeds`` (the number of distinct seeds, see
     :func:`run_seed`), ``n_envs``, ``n_infeasible``, ``n_failures`` (divergences of feasible environments),
-    ``partial`` (its partial runs), per metric an array of the finite values of the valid environments (feasible, not
+    ``partial`` (its partial runs), ``n_chatter`` (valid environments whose ``rate_rms_deg_s`` is above
+    ``chatter_deg_s``: :func:`chatter_count`), per metric an array of the finite values of the valid environments (feasible, not
     diverged) of every run of the group (null entries left out), and ``seed_means``: per metric ``{seed: mean over
     that seed's valid environments}`` (seeds without a value left out).
     """
@@ -257,7 +276,7 @@ def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str],
         values = _group_values(r, keys)
         label = _label(values)
         g = groups.setdefault(label, {"values": values, "runs": 0, "n_envs": 0, "n_infeasible": 0, "n_failures": 0,
-                                      "partial": 0, **{m: [] for m in METRICS}})
+                                      "partial": 0, "n_chatter": 0, **{m: [] for m in METRICS}})
         seeds = by_seed.setdefault(label, {})
         per_seed = seeds.setdefault(run_seed(r), {m: [] for m in METRICS})
         m = r["metrics"]
@@ -274,6 +293,7 @@ def aggregate(runs: list[dict], by: list[str] | None = None) -> tuple[list[str],
             v = _valid_values(per_env.get(name), valid)
             g[name].extend(v)
             per_seed[name].extend(v)
+        g["n_chatter"] += chatter_count(_valid_values(per_env.get("rate_rms_deg_s"), valid), chatter_deg_s)
     for label, g in groups.items():
         g["seeds"] = len(by_seed[label])
         g["seed_means"] = {name: {s: float(np.mean(v[name])) for s, v in sorted(by_seed[label].items(),
@@ -314,61 +334,64 @@ def round_off_metrics(groups: dict[str, dict], metrics: list[str] | tuple[str, .
     return out
 
 
-# Student's t quantile without scipy: the regularised incomplete beta function by its continued fraction (modified
-# Lentz; Press et al., Numerical Recipes, 3rd ed., 6.4, `betacf`), the t distribution's tail from it
-# (P(T > t) = I_{df/(df+t^2)}(df/2, 1/2) / 2, Abramowitz & Stegun 26.5.27 / 26.7.1), inverted by bisection.
-def _betacf(a: float, b: float, x: float) -> float:
-    tiny, eps = 1e-300, 1e-15
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 1000):
-        m2 = 2 * m
-        for aa in (m * (b - m) * x / ((qam + m2) * (a + m2)), -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))):
-            d = 1.0 + aa * d
-            d = 1.0 / (d if abs(d) > tiny else tiny)
-            c = 1.0 + aa / c
-            c = c if abs(c) > tiny else tiny
-            h *= d * c
-        if abs(d * c - 1.0) < eps:
-            break
-    return h
-
-
-def _betainc(a: float, b: float, x: float) -> float:
-    """The regularised incomplete beta function I_x(a, b), 0 <= x <= 1."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
-def _t_upper_tail(t: float, df: float) -> float:
-    """P(T > t) for t >= 0, T Student-t with ``df`` degrees of freedom."""
-    return 0.5 * _betainc(df / 2.0, 0.5, df / (df + t * t))
-
-
 def t_quantile(p: float, df: float) -> float:
     """The ``p`` quantile of Student's t distribution with ``df`` degrees of freedom (0.5 <= p < 1, df > 0), e.g.
-    ``t_quantile(0.975, n - 1)`` for a two-sided 95 % confidence interval of a mean of n values. Relative accuracy
-    ~1e-12 (bisection on the tail)."""
+    ``t_quantile(0.975, n - 1)`` for a two-sided 95 % confidence interval of a mean of n values
+    (``scipy.stats.t.ppf``)."""
     if not (isinstance(p, (int, float)) and 0.5 <= p < 1.0):
         raise ArgumentError("p", repr(p), "a probability in [0.5, 1)")
     if not (isinstance(df, (int, float)) and math.isfinite(df) and df > 0):
         raise ArgumentError("df", repr(df), "a finite number of degrees of freedom > 0")
-    tail = 1.0 - p
-    lo, hi = 0.0, 1.0
-    while _t_upper_tail(hi, df) > tail:
-        lo, hi = hi, 2.0 * hi
-    while hi - lo > 1e-13 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _t_upper_tail(mid, df) > tail else (lo, mid)
-    return 0.5 * (lo + hi)
+    return float(stats.t.ppf(p, df))
+
+
+def holm(p_values: Sequence[float], alpha: float = 0.05) -> tuple[list[float], list[float]]:
+    """Holm's step-down correction of a family of tests (Holm 1979, "A simple sequentially rejective multiple test
+    procedure", Scand. J. Statist. 6, 65-70): (adjusted p-values, the confidence level of each contrast).
+
+    With the m finite p-values sorted, p_(1) <= ... <= p_(m), the adjusted value of the j-th is
+    max_{k <= j} min(1, (m - k + 1) p_(k)) (a contrast is significant at ``alpha`` family-wise where it is below
+    ``alpha``), and its interval is taken at the level 1 - alpha / (m - j + 1), the level at which the step-down
+    tests it. Entries that are not finite (too few pairs) are left out of the family and get NaN.
+    """
+    if not (isinstance(alpha, (int, float)) and 0.0 < alpha < 1.0):
+        raise ArgumentError("alpha", repr(alpha), "a family-wise error rate in (0, 1)")
+    order = sorted((i for i, p in enumerate(p_values) if math.isfinite(p)), key=lambda i: p_values[i])
+    m = len(order)
+    adjusted, levels = [math.nan] * len(p_values), [math.nan] * len(p_values)
+    running = 0.0
+    for j, i in enumerate(order):
+        running = max(running, min(1.0, (m - j) * p_values[i]))
+        adjusted[i], levels[i] = running, 1.0 - alpha / (m - j)
+    return adjusted, levels
+
+
+def holm_family(paired: dict, metrics: Sequence[str], alpha: float = 0.05) -> dict[tuple[str, str], dict]:
+    """Holm's correction (:func:`holm`) over every contrast of a paired analysis (``paired``:
+    :func:`paired_differences`): each group against its baseline on each of ``metrics`` (the table's metrics, round-off
+    ones left out) is one test of the family. Returns {(group, metric): {"p_holm", "level", "half_width"}}: the
+    adjusted p-value, the contrast's confidence level and the half-width of the mean difference at that level
+    (Student t with pairs - 1 degrees of freedom)."""
+    keys = [(c["group"], m) for c in paired["comparisons"] for m in metrics if m in c["metrics"]]
+    stats_of = {(c["group"], m): c["metrics"][m] for c in paired["comparisons"] for m in metrics if m in c["metrics"]}
+    adjusted, levels = holm([stats_of[k]["p_value"] for k in keys], alpha)
+    out = {}
+    for k, p, level in zip(keys, adjusted, levels):
+        s = stats_of[k]
+        half = (t_quantile(1.0 - (1.0 - level) / 2.0, s["pairs"] - 1) * s["std_diff"] / math.sqrt(s["pairs"])
+                if math.isfinite(level) else math.nan)
+        out[k] = {"p_holm": p, "level": level, "half_width": half}
+    return out
+
+
+def _paired_p_value(mean: float, std: float, n: int) -> float:
+    """Two-sided p-value of the paired t test of a zero mean difference (NaN below two pairs; with no spread, 0 for a
+    non-zero mean and 1 for a zero one)."""
+    if n < 2 or not (math.isfinite(mean) and math.isfinite(std)):
+        return math.nan
+    if std == 0.0:
+        return 1.0 if mean == 0.0 else 0.0
+    return float(2.0 * stats.t.sf(abs(mean) / (std / math.sqrt(n)), n - 1))
 
 
 def _matches(value: str, wanted: str) -> bool:
@@ -454,8 +477,8 @@ def _paired_stats(samples: list[tuple[str, float, float]]) -> dict:
     """Statistics of paired samples (seed, group value, baseline value): ``pairs``, ``seeds``, ``group_mean``,
     ``baseline_mean``, ``mean_diff`` (group - baseline), ``std_diff`` (ddof = 1), ``t`` (the 0.975 quantile of
     Student's t with pairs - 1 degrees of freedom), ``half_width`` (t std_diff / sqrt(pairs), the 95 % confidence
-    half-width of mean_diff), ``n_lower`` (pairs where the group is lower) and ``per_seed`` ({seed: mean
-    difference}); NaN where there are too few pairs."""
+    half-width of mean_diff), ``p_value`` (two-sided, paired t test of a zero mean difference), ``n_lower`` (pairs
+    where the group is lower) and ``per_seed`` ({seed: mean difference}); NaN where there are too few pairs."""
     n = len(samples)
     d = np.array([g - b for _, g, b in samples], dtype=float)
     per_seed: dict[str, list[float]] = {}
@@ -463,10 +486,11 @@ def _paired_stats(samples: list[tuple[str, float, float]]) -> dict:
         per_seed.setdefault(s, []).append(float(x))
     std = float(d.std(ddof=1)) if n > 1 else math.nan
     t = t_quantile(0.975, n - 1) if n > 1 else math.nan
+    mean = float(d.mean()) if n else math.nan
     return {"pairs": n, "seeds": len(per_seed),
             "group_mean": float(np.mean([g for _, g, _ in samples])) if n else math.nan,
             "baseline_mean": float(np.mean([b for _, _, b in samples])) if n else math.nan,
-            "mean_diff": float(d.mean()) if n else math.nan, "std_diff": std, "t": t,
+            "mean_diff": mean, "std_diff": std, "t": t, "p_value": _paired_p_value(mean, std, n),
             "half_width": t * std / math.sqrt(n) if n > 1 else math.nan, "n_lower": int((d < 0).sum()),
             "per_seed": {s: float(np.mean(v)) for s, v in sorted(per_seed.items(), key=lambda kv: _seed_order(kv[0]))}}
 
@@ -565,15 +589,20 @@ def _partial_note(m: dict) -> str:
 
 
 
-def _paired_markdown(paired: dict, metrics: list[str], round_off: list[str]) -> list[str]:
-    """The markdown section of the paired differences (``paired``: :func:`paired_differences`)."""
+def _paired_markdown(paired: dict, metrics: list[str], round_off: list[str], family: dict) -> list[str]:
+    """The markdown section of the paired differences (``paired``: :func:`paired_differences`; ``family``: their Holm
+    correction, :func:`holm_family`)."""
     md = ["", f"## Paired differences against {paired['baseline']}", "",
           "Each table: group - baseline over the same vehicles: runs matched by seed (and by the other grouping keys), "
           "environments by index (`env_ids`), a pair where the vehicle is valid in both runs (feasible, not "
           "diverged) and the metric finite in both. mean difference ± the 95 % confidence half-width, Student t "
           "with pairs - 1 degrees of freedom over the paired differences (the vehicles taken as independent; "
           "the per-seed mean differences show how much the seeds move it); group lower: the pairs where the group's "
-          "value is below the baseline's."]
+          "value is below the baseline's. Holm: the contrasts of every table below (each group against the "
+          f"baseline on each metric: {len(family)} tests) are one family, corrected by Holm's step-down for a "
+          "family-wise error rate of 5 %: p is the paired t test's two-sided p-value, Holm-adjusted (a difference is "
+          "significant where it is below 0.05), and the ± beside it the half-width at the contrast's Holm level "
+          "(1 - 0.05 / (m - j + 1) for the j-th smallest of the m p-values), in %."]
     if round_off:
         md += ["", f"Left out (round-off, see above): {', '.join(round_off)}."]
     if not paired["comparisons"]:
@@ -585,14 +614,17 @@ def _paired_markdown(paired: dict, metrics: list[str], round_off: list[str]) -> 
                f"{c['valid_pairs']} valid in both ({c['vehicles'] - c['valid_pairs']} infeasible or diverged in "
                f"either run left out){partial}.", "",
                "| metric | pairs | baseline mean | group mean | mean difference ± 95 % CI | per-seed mean differences "
-               "(seed: value) | group lower |", "|---|---|---|---|---|---|---|"]
+               "(seed: value) | group lower | Holm: adjusted p | Holm: ± (level) |", "|---|---|---|---|---|---|---|---|---|"]
         for m in metrics:
             s = c["metrics"].get(m)
             if s is None or m in round_off:
                 continue
             seeds = "; ".join(f"{k}: {v:.3g}" for k, v in s["per_seed"].items())
+            h = family.get((c["group"], m), {"p_holm": math.nan, "level": math.nan, "half_width": math.nan})
+            level = "n/a" if math.isnan(h["level"]) else f"{100 * h['level']:.4g} %"
             md.append(f"| {m} | {s['pairs']} | {_num(s['baseline_mean'])} | {_num(s['group_mean'])} | "
-                      f"{_num(s['mean_diff'])} ± {_num(s['half_width'], 2)} | {seeds} | {s['n_lower']}/{s['pairs']} |")
+                      f"{_num(s['mean_diff'])} ± {_num(s['half_width'], 2)} | {seeds} | {s['n_lower']}/{s['pairs']} | "
+                      f"{_num(h['p_holm'], 3)} | ± {_num(h['half_width'], 2)} ({level}) |")
     if paired["notes"]:
         md += ["", f"Notes on the pairing ({len(paired['notes'])}):", ""]
         md += [f"- {n}" for n in paired["notes"]]
@@ -612,29 +644,33 @@ def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict]
     out.mkdir(parents=True, exist_ok=True)
     shown = [m for m in METRICS if any(g[m].size for g in groups.values())]
     round_off = round_off_metrics(groups, shown)
-    head = [_GROUP_HEADER, "runs", "seeds", "envs", "infeasible", "failures", "partial", *shown]
+    head = [_GROUP_HEADER, "runs", "seeds", "envs", "infeasible", "failures", "partial", *shown, "chatter"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     rows = []
     for label, g in groups.items():
         counts = [g["runs"], g["seeds"], g["n_envs"], g["n_infeasible"], g["n_failures"], g["partial"]]
-        lines.append("| " + " | ".join([label, *map(str, counts), *(_fmt(g, m) for m in shown)]) + " |")
+        chatter = f"{g['n_chatter']}/{g['rate_rms_deg_s'].size}" if g["rate_rms_deg_s"].size else "n/a"
+        lines.append("| " + " | ".join([label, *map(str, counts), *(_fmt(g, m) for m in shown), chatter]) + " |")
         rows.append([label, *counts, *(x for m in shown for x in (
             g[m].mean() if g[m].size else math.nan, _seed_std(g["seed_means"][m]), len(g["seed_means"][m]),
-            _pooled_std(g[m]), g[m].size))])
+            _pooled_std(g[m]), g[m].size)), g["n_chatter"], g["rate_rms_deg_s"].size])
     scope = "complete runs only" if partial_left_out else "partial runs included"
     md = [f"Grouped by: {', '.join(keys) or '-'}. Each metric: mean over the valid environments (feasible and not "
           f"diverged; {scope}) of every run of the group ± the standard deviation (ddof = 1) across seeds of the "
           "per-seed means (n/a: one seed); comparison.csv also has the pooled per-environment standard deviation "
           "(`<metric>_pooled_env_std`, ddof = 1 over every valid environment of every seed). infeasible: vehicles "
           "the feasibility screen found untrimmable over the scenario's commands; failures: controller failures, "
-          "divergences of feasible vehicles.", "", *lines]
+          "divergences of feasible vehicles; chatter: valid vehicles whose surface-rate RMS (rate_rms_deg_s) is above "
+          f"{CHATTER_RATE_DEG_S:g} °/s, of the valid vehicles with a rate; outside_omega_<loop>: the fraction of the "
+          "run that the loop's approximator inputs spent outside [-1, 1]^n.", "", *lines]
     box = [m for m in BOX_METRICS if m in shown and m not in round_off]
     if round_off:
         md += ["", f"Round-off metrics (every value |value| < {ROUND_OFF:g} in the metric's unit: zero up to float "
                f"round-off, e.g. the sideslip and bank errors of a purely longitudinal scenario), left out of the box "
                f"plots (comparison.png) and the paired differences: {', '.join(round_off)}."]
+    family = holm_family(paired, [m for m in shown if m not in round_off]) if paired is not None else {}
     if paired is not None:
-        md += _paired_markdown(paired, shown, round_off)
+        md += _paired_markdown(paired, shown, round_off, family)
     if partial:
         title = "left out of the statistics" if partial_left_out else "pooled in the statistics above"
         md += ["", f"Partial runs ({len(partial)}, {title}):", ""]
@@ -647,19 +683,22 @@ def write_outputs(keys: list[str], groups: dict[str, dict], failures: list[dict]
     with open(out / "comparison.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["group", "runs", "seeds", "envs", "infeasible", "failures", "partial",
-                    *(f"{m}_{s}" for m in shown for s in ("mean", "seed_std", "n_seeds", "pooled_env_std", "n_envs"))])
+                    *(f"{m}_{s}" for m in shown for s in ("mean", "seed_std", "n_seeds", "pooled_env_std", "n_envs")),
+                    "chatter", "chatter_of"])
         w.writerows(rows)
     if paired is not None:
         with open(out / "comparison_paired.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["group", "baseline", "metric", "pairs", "seeds", "baseline_mean", "group_mean",
                         "mean_diff", "ci95_half_width", "t_0975", "std_diff", "n_lower", "per_seed_mean_diff",
-                        "round_off"])
+                        "round_off", "p_value", "p_holm", "holm_level", "holm_half_width"])
             for c in paired["comparisons"]:
                 for m, s in c["metrics"].items():
+                    h = family.get((c["group"], m), {"p_holm": math.nan, "level": math.nan, "half_width": math.nan})
                     w.writerow([c["group"], c["baseline"], m, s["pairs"], s["seeds"], s["baseline_mean"],
                                 s["group_mean"], s["mean_diff"], s["half_width"], s["t"], s["std_diff"], s["n_lower"],
-                                ";".join(f"{k}:{v!r}" for k, v in s["per_seed"].items()), int(m in round_off)])
+                                ";".join(f"{k}:{v!r}" for k, v in s["per_seed"].items()), int(m in round_off),
+                                s["p_value"], h["p_holm"], h["level"], h["half_width"]])
     else:
         (out / "comparison_paired.csv").unlink(missing_ok=True)
     if box:

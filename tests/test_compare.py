@@ -423,3 +423,85 @@ def test_round_off_metrics_are_left_out_of_the_box_plot_and_the_paired_table(tmp
     assert "| mu_rms_deg | 2 |" in paired_md and "| beta_rms_deg |" not in paired_md
     assert "Left out (round-off, see above): beta_rms_deg." in paired_md
     assert _paired_rows(tmp_path)[("approximator=rbf", "beta_rms_deg")]["round_off"] == "1"
+
+
+def test_holm_adjusted_p_values_and_levels_by_hand() -> None:
+    """Holm's step-down on p = 0.01, 0.04, 0.03 (and a NaN left out of the family, m = 3): sorted 0.01, 0.03, 0.04
+    give 3 x 0.01 = 0.03, 2 x 0.03 = 0.06, max(0.06, 1 x 0.04) = 0.06; levels 1 - 0.05/3, 1 - 0.05/2, 1 - 0.05/1."""
+    adjusted, levels = compare.holm([0.01, math.nan, 0.04, 0.03])
+    assert adjusted[0] == pytest.approx(0.03) and adjusted[2] == pytest.approx(0.06)
+    assert adjusted[3] == pytest.approx(0.06) and math.isnan(adjusted[1])
+    assert levels[0] == pytest.approx(1 - 0.05 / 3) and levels[3] == pytest.approx(0.975)
+    assert levels[2] == pytest.approx(0.95) and math.isnan(levels[1])
+    assert compare.holm([0.6, 0.9]) == ([1.0, 1.0], [0.975, 0.95])  # capped at 1; the smaller p is tested first
+    with pytest.raises(ValueError):
+        compare.holm([0.01], alpha=0.0)
+
+
+def _t4_cdf(t: float) -> float:
+    """Student t CDF with 4 degrees of freedom in closed form (Abramowitz & Stegun 26.7.3 for even df)."""
+    x = t / math.sqrt(4.0 + t * t)
+    return 0.5 + 0.5 * x * (1.0 + 0.5 * (1.0 - x * x))
+
+
+def _t4_quantile(p: float) -> float:
+    """Student t quantile with 4 degrees of freedom in closed form (Shaw 2006, "Sampling Student's T distribution",
+    J. Comput. Finance 9(4), eq. for n = 4): a = 4 p (1 - p), q = cos(arccos(sqrt a) / 3) / sqrt a, t = 2 sqrt(q - 1)."""
+    a = 4.0 * p * (1.0 - p)
+    q = math.cos(math.acos(math.sqrt(a)) / 3.0) / math.sqrt(a)
+    return 2.0 * math.sqrt(q - 1.0)
+
+
+def test_paired_p_values_and_holm_intervals_by_hand(tmp_path: Path) -> None:
+    """The sweep of test_paired_differences_and_confidence_interval_by_hand: rbf - bias on alpha (5 pairs, mean -0.5,
+    sd sqrt(1.5/4)) and on effort (every value 1: no difference, p = 1), a family of m = 2 contrasts."""
+    _paired_sweep(tmp_path)
+    assert compare.main([str(tmp_path), "--baseline", "approximator=bias"]) == 0
+    rows = _paired_rows(tmp_path)
+    r, e = rows[("approximator=rbf", "alpha_rms_deg")], rows[("approximator=rbf", "effort_rms_deg")]
+    sd = math.sqrt(1.5 / 4)
+    t = 0.5 / (sd / math.sqrt(5))
+    p = 2.0 * (1.0 - _t4_cdf(t))
+    assert float(r["p_value"]) == pytest.approx(p, rel=1e-9) and float(e["p_value"]) == 1.0
+    assert float(r["p_holm"]) == pytest.approx(2 * p, rel=1e-9) and float(e["p_holm"]) == 1.0
+    assert float(r["holm_level"]) == pytest.approx(1 - 0.05 / 2) and float(e["holm_level"]) == pytest.approx(0.95)
+    # alpha at the 97.5 % level: the t quantile 1 - 0.025 / 2
+    assert float(r["holm_half_width"]) == pytest.approx(_t4_quantile(0.9875) * sd / math.sqrt(5), rel=1e-9)
+    assert float(e["holm_half_width"]) == 0.0
+    md = (tmp_path / "comparison.md").read_text()
+    assert f"| 4/5 | {2 * p:.3g} | ± {_t4_quantile(0.9875) * sd / math.sqrt(5):.2g} (97.5 %) |" in md
+    assert "on each metric: 2 tests) are one family" in md
+
+
+def test_the_chatter_count_counts_valid_vehicles_above_the_threshold(tmp_path: Path) -> None:
+    """Surface-rate RMS per vehicle 10, 16, 30, 15 (not above 15), 20 (diverged), 40 (infeasible): 2 of the 4 valid
+    vehicles chatter; the other group has none above."""
+    threshold = compare.CHATTER_RATE_DEG_S
+    assert threshold == 15.0
+    m = _metrics([1.0] * 6, diverged=[0, 0, 0, 0, 1, 0], feasible=[1, 1, 1, 1, 1, 0])
+    m["per_env"]["rate_rms_deg_s"] = [10.0, 16.0, 30.0, 15.0, 20.0, 40.0]
+    _job(tmp_path, "0", ["approximator=rbf", "seed=0"], m)
+    quiet = _metrics([1.0, 1.0])
+    quiet["per_env"]["rate_rms_deg_s"] = [3.0, 14.9]
+    _job(tmp_path, "1", ["approximator=bias", "seed=0"], quiet)
+    assert compare.main([str(tmp_path)]) == 0
+    rows = _rows(tmp_path)
+    assert (rows["approximator=rbf"]["chatter"], rows["approximator=rbf"]["chatter_of"]) == ("2", "4")
+    assert (rows["approximator=bias"]["chatter"], rows["approximator=bias"]["chatter_of"]) == ("0", "2")
+    md = (tmp_path / "comparison.md").read_text()
+    assert next(line for line in md.splitlines() if line.startswith("| approximator=rbf")).endswith("| 2/4 |")
+    assert "chatter: valid vehicles whose surface-rate RMS (rate_rms_deg_s) is above 15 °/s" in md
+    assert compare.chatter_count([10.0, 16.0, 30.0, 15.0], 15.0) == 2
+
+
+def test_the_time_outside_omega_is_a_column(tmp_path: Path) -> None:
+    """metrics.json's per-environment fraction of the run outside Omega, per loop, is aggregated like any metric."""
+    m = _metrics([1.0, 2.0])
+    m["per_env"]["outside_omega_loop3"] = [0.25, 0.75]
+    _job(tmp_path, "0", ["approximator=rbf", "seed=0"], m)
+    _job(tmp_path, "1", ["approximator=bias", "seed=0"], _metrics([1.0, 2.0]))
+    assert compare.main([str(tmp_path)]) == 0
+    rows = _rows(tmp_path)
+    assert float(rows["approximator=rbf"]["outside_omega_loop3_mean"]) == pytest.approx(0.5)
+    assert rows["approximator=bias"]["outside_omega_loop3_mean"] == "nan"
+    assert "outside_omega_loop3" in (tmp_path / "comparison.md").read_text().splitlines()[2]
