@@ -56,7 +56,6 @@ METHODS = {
     "control_effectiveness": lambda p, x, u: p.control_effectiveness(x, u),
     "control_effectiveness_rows": lambda p, x, u: p.control_effectiveness_rows(x, u),
     "outside_fit_range": lambda p, x, u: p.outside_fit_range(x, u),
-    "flag_validity": lambda p, x, u: p.flag_validity(x, u),
 }
 
 

@@ -80,6 +80,11 @@ def _close(ad: torch.Tensor, fd: torch.Tensor, rtol: float, row_tol: float) -> N
     assert float(excess.max()) <= 0, f"worst excess {float(excess.max()):.3e} at {torch.nonzero(excess > 0)[:5]}"
 
 
+def _classified_eigenvalues(ms) -> torch.Tensor:
+    """The 9 classified eigenvalues of every environment [B, 9] (complex128), in MODES order."""
+    return torch.cat(list(ms.eigenvalues.values()), -1)
+
+
 def test_jacobians_equal_central_differences(nominal, uncertain) -> None:
     """A, B, C, D (jacfwd) against central differences of the plant's public derivatives(): within 1e-8 of each entry
     plus 1e-10 of its row's largest entry (the differences' truncation and rounding: the worst entry uses 18 % of
@@ -119,8 +124,9 @@ def test_entries_equal_a_hand_derivation() -> None:
     atm = atmosphere(torch.tensor(h, dtype=torch.float64))
     rho, a_snd = float(atm["density"]), float(atm["speed_of_sound"])
     qs = 0.5 * rho * V * V * plant.s_ref
-    damp = _aero.damping_derivatives(torch.tensor(math.degrees(alpha), dtype=torch.float64),
-                                     torch.tensor(V / a_snd, dtype=torch.float64))
+    zero = torch.zeros((), dtype=torch.float64)  # the rate-damping fits do not depend on the deflections
+    damp = _aero.evaluate_fits(torch.tensor(math.degrees(alpha), dtype=torch.float64),
+                               torch.tensor(V / a_snd, dtype=torch.float64), zero, zero, zero)
     Ix, Iy, Iz = float(plant.ixx), float(plant.iyy), float(plant.izz)
     b, c = plant.span, plant.chord
     expected = {
@@ -166,7 +172,7 @@ def test_eigenvalues_equal_those_of_the_body_axis_formulation(nominal) -> None:
         c2 = (body_derivatives(plant, xb + e / 2, u) - body_derivatives(plant, xb - e / 2, u)) / hj
         cols.append((4 * c2 - c1) / 3)
     ev_body = torch.linalg.eigvals(torch.stack(cols, -1)[0]).numpy()
-    ours = modes(nominal).all_eigenvalues()[0].numpy()
+    ours = _classified_eigenvalues(modes(nominal))[0].numpy()
     for lam in ours:
         nearest = ev_body[np.argmin(np.abs(ev_body - lam))]
         assert abs(nearest - lam) <= 1e-6 * abs(lam) + 1e-9, (lam, nearest)
@@ -201,7 +207,7 @@ def test_python_control_round_trip(nominal, uncertain) -> None:
             poles = np.sort_complex(np.asarray(sys_.poles()))
             ev = np.sort_complex(model.eigenvalues()[e].numpy())
             assert np.allclose(poles, ev, rtol=1e-12, atol=1e-12)
-            ours = modes(model).all_eigenvalues()[e].numpy()  # the classified modes are among the poles
+            ours = _classified_eigenvalues(modes(model))[e].numpy()  # the classified modes are among the poles
             assert all(np.min(np.abs(poles - lam)) < 1e-12 for lam in ours)
 
 
@@ -249,7 +255,7 @@ def test_default_condition_modes(nominal) -> None:
         assert sum(r.participation.values()) == pytest.approx(1.0)
     # every eigenvalue of A is either classified or one of the three neutral zeros
     ev = nominal.eigenvalues()[0].numpy()
-    ours = ms.all_eigenvalues()[0].numpy()
+    ours = _classified_eigenvalues(ms)[0].numpy()
     rest = [z for z in ev if np.min(np.abs(ours - z)) > 1e-12]
     assert len(rest) == 3 and np.allclose(rest, 0.0, atol=1e-12)
     assert ms.neutral_states == ("x_north", "x_east", "chi")

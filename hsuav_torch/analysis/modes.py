@@ -153,10 +153,6 @@ class ModeSet:
                 out.append(Root(mode, k, complex(ev[env, k]), {s: float(part[i]) for i, s in enumerate(self.states)}))
         return out
 
-    def all_eigenvalues(self) -> Tensor:
-        """The 9 classified eigenvalues of every environment [B, 9] (complex128), in :data:`MODES` order."""
-        return torch.cat(list(self.eigenvalues.values()), -1)
-
 
 def _multiset_permutations(counts: Sequence[int]) -> np.ndarray:
     """Every distinct sequence with ``counts[m]`` copies of label m, as an int array [N, sum(counts)]."""

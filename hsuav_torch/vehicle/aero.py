@@ -29,7 +29,7 @@ from ..errors import ArgumentError
 from .. import _lowering
 
 __all__ = [
-    "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns", "damping_derivatives",
+    "aero_coefficients", "aero_groups", "control_increments", "control_derivative_columns",
     "evaluate_fits",
     "ALPHA_RANGE_DEG", "DELTA_MAX_DEG", "MACH_RANGE", "COEFFS",
 ]
@@ -296,13 +296,6 @@ def aero_groups(a: Tensor, M: Tensor, beta: Tensor, dl: Tensor, dr_elevon: Tenso
     for name in ("Clp", "Clr", "Cmq", "Cnp", "Cnr", "Cm_rudder_at_zero"):
         out[name] = f[name]
     return out
-
-
-def damping_derivatives(a: Tensor, M: Tensor) -> dict[str, Tensor]:
-    """Rate-damping derivatives per unit pb/2V, q cbar/2V, rb/2V: keys Clp, Clr, Cmq, Cnp, Cnr; a in deg."""
-    z = torch.zeros_like(a)
-    f = evaluate_fits(a, M, z, z, z)
-    return {k: f[k] for k in ("Clp", "Clr", "Cmq", "Cnp", "Cnr")}
 
 
 def aero_coefficients(alpha: Tensor, beta: Tensor, mach: Tensor, delta_left: Tensor,

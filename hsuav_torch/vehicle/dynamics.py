@@ -130,8 +130,7 @@ class WingedCone:
     roll transfer; x_cg > 0 aft. Side force C = qbar S C_Y acts along the wind y axis. Rate damping
     uses pb/2V, q cbar/2V, rb/2V with rates in rad/s. Thrust acts along body x through the c.g.
 
-    :meth:`step`, :meth:`derivatives`, :meth:`control_effectiveness` and :meth:`flag_validity` check their x and
-    u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
+    :meth:`step`, :meth:`derivatives` and :meth:`control_effectiveness` check their x and u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
     named (:mod:`.state`), the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
     wrong type, shape, dtype or device, on batch sizes that do not broadcast with B, or on NaN or inf (a host
     synchronisation).
@@ -225,10 +224,6 @@ class WingedCone:
         if self.disturbance is not None:
             out.disturbance = self.disturbance.to(dtype)
         return out
-
-    def zeros_state(self) -> Tensor:
-        """A zero state tensor [B, 12] on the plant's device and dtype."""
-        return torch.zeros(self.batch_size, self.n_state, device=self.device, dtype=self.dtype)
 
     def _check(self, exact: bool = False, sequence_ok: bool = True, **args: object) -> None:
         """Check the call arguments ``args`` by name (x [N, 12], u [N, 4], alpha and mach [N]; where ``sequence_ok``
@@ -453,11 +448,6 @@ class WingedCone:
         d_left, d_right = mix_elevons(u.delta_e, u.delta_a)
         return ((x.alpha < lo) | (x.alpha > hi) | (d_left.abs() > dmax) | (d_right.abs() > dmax)
                 | (u.delta_r.abs() > dmax) | (mach < _aero.MACH_RANGE[0]) | (mach > _aero.MACH_RANGE[1]))
-
-    def flag_validity(self, x: Tensor, u: Tensor, warn: bool = True) -> None:
-        """Count envelope exits per environment in :attr:`validity_exits`; warn the first time (a host sync)."""
-        self._check(exact=True, x=x, u=u)
-        self.count_exits(self.outside_fit_range(named(VehicleState, x), named(ControlInput, u)), warn)
 
     def count_exits(self, outside: Tensor, warn: bool = True) -> None:
         """Add ``outside`` [B] (bool or counts, from :meth:`outside_fit_range`) to :attr:`validity_exits`; with
