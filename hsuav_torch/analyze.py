@@ -7,7 +7,9 @@ condition variable (a root locus), and writes to the run directory (``runs/analy
 * ``modes.md``: the tables (nominal modes, literal approximations, spread over the samples, sweep), also printed;
 * ``modes.json``: every number of the tables, per environment, with the resolved config;
 * ``linear_model.npz`` (nominal) and ``linear_models_samples.npz`` (the samples): A, B, C, D, the point, the names;
-* ``figures/root_locus.png``, ``figures/real_parts.png``.
+  ``linear_model_reduced.npz``: the nominal model on the 9 states of the tables (the neutral ones dropped);
+* ``figures/root_locus.png`` (every run: the nominal eigenvalues, the samples' cloud, the sweep's locus) and, with a
+  sweep, ``figures/real_parts.png`` (real parts against the swept variable: without a sweep it has no x axis).
 
 The config is :class:`AnalyzeConfig` (primary config ``hsuav_torch/conf/analyze.yaml``, reusing the ``vehicle`` and
 ``uncertainty`` groups of ``hsuav-run``). An invalid value fails before anything is computed, with its key named;
@@ -355,9 +357,10 @@ def _write(out_dir: Path, cfg: AnalyzeConfig, summary: dict, markdown: str, nomi
         return write
 
     write_atomic(out_dir / "linear_model.npz", savez(nominal))
+    write_atomic(out_dir / "linear_model_reduced.npz", savez(nominal.reduced()))
     if samples is not None:
         write_atomic(out_dir / "linear_models_samples.npz", savez(samples))
-    if cfg.figures and (points or sample_modes is not None):
+    if cfg.figures:
         import matplotlib.pyplot as plt
 
         from .analysis.plots import real_parts_figure, root_locus_figure

@@ -151,10 +151,19 @@ class LinearModel:
                                    x0=self.x0[:, keep], xdot0=self.xdot0[:, keep], state_names=names,
                                    output_names=tuple(self.output_names[i] for i in out_keep))
 
-    def to_control(self, env: int | None = 0):
+    def to_control(self, env: int | None = 0, reduced: bool = False):
         """The model of environment ``env`` as a python-control ``StateSpace`` (``control.ss``) with named states,
         inputs and outputs; ``env=None``: a list, one per environment. Needs the optional dependency
-        (``pip install -e .[analysis]``); raises :class:`MissingDependencyError` otherwise."""
+        (``pip install -e .[analysis]``); raises :class:`MissingDependencyError` otherwise.
+
+        ``reduced=True`` exports the model on the 9 states that carry dynamics, ``h, V, gamma, alpha, beta, mu, p,
+        q, r`` (:meth:`reduced`: the neutral ``x_north, x_east, chi`` dropped, with any output that is one of them),
+        the model whose eigenvalues the mode tables list. Its A is regular wherever no mode is neutral, so
+        python-control's ``dcgain``, ``damp`` and ``bode`` give finite answers; the full model's three neutral
+        states give A three zero eigenvalues, and ``dcgain`` of it is nan.
+        """
+        if reduced:
+            return self.reduced().to_control(env)
         control = import_control("LinearModel.to_control")
         if env is None:
             return [self.to_control(e) for e in range(self.batch_size)]

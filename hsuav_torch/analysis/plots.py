@@ -27,7 +27,8 @@ def root_locus_figure(points: Sequence[SweepPoint], variable: str, cloud: ModeSe
                       nominal: ModeSet | None = None, env: int = 0, title: str = "") -> plt.Figure:
     """One panel per mode (each with its own scale: the modes span five decades), the eigenvalues of environment
     ``env`` along the sweep ``points`` coloured by the swept value, the uncertainty samples ``cloud`` (every
-    environment of one condition) in grey, and ``nominal`` (one condition, environment 0) as a black cross."""
+    environment of one condition) in red, and ``nominal`` (one condition, environment 0) as a black cross. Each
+    part is optional: without a sweep (``points`` empty) the figure is the eigenvalue map of the condition."""
     fig, axes = plt.subplots(2, 3, figsize=(13.5, 8.0), constrained_layout=True)
     done = [p for p in points if p.modes is not None]
     values = np.array([p.value for p in done])
@@ -51,8 +52,9 @@ def root_locus_figure(points: Sequence[SweepPoint], variable: str, cloud: ModeSe
         ax.axhline(0.0, color="0.5", lw=0.5)
         ax.set_xlabel("Re λ [s⁻¹]")
         ax.set_ylabel("Im λ [rad/s]")
-        real = all(np.all(np.asarray([complex(p.modes.eigenvalues[mode][env, k]) for p in done]).imag == 0)
-                   for k in range(spec.count)) and (cloud is None or np.all(_points(cloud, mode).imag == 0))
+        real = (all(np.all(np.asarray([complex(p.modes.eigenvalues[mode][env, k]) for p in done]).imag == 0)
+                    for k in range(spec.count)) and (cloud is None or np.all(_points(cloud, mode).imag == 0))
+                and (nominal is None or np.all(_points(nominal, mode, 0).imag == 0)))
         ax.set_title(spec.label + (" (real roots)" if real else ""))
         if real:
             ax.set_ylim(-1.0, 1.0)
