@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 
 import hsuav_torch as H
-from hsuav_torch.sim.scenarios import SCENARIOS, get_scenario, parse_params, validate_params
+from hsuav_torch.sim.scenarios import SCENARIOS, get_scenario, parse_params
 
 ALPHA_TRIM, V_TRIM = 0.02, 4500.0  # rad, m/s: a stand-in trim, commands are offsets from it
 TRIM = SimpleNamespace(alpha=torch.tensor([ALPHA_TRIM], dtype=torch.float64),
@@ -99,7 +99,7 @@ def _rejects(name: str, params: dict, key: str, expected: str) -> H.ConfigError:
     assert err.value.key == key, msg
     assert expected in msg, msg
     with pytest.raises(H.ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
-        validate_params(name, params)
+        parse_params(name, params)
     return err.value
 
 
@@ -167,7 +167,7 @@ def test_equal_step_times_are_allowed() -> None:
 
 def test_unknown_scenario_names_scenario_name() -> None:
     with pytest.raises(H.ConfigError, match="scenario.name") as err:
-        validate_params("loop", {})
+        parse_params("loop", {})
     assert err.value.key == "scenario.name"
 
 

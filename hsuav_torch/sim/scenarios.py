@@ -35,7 +35,7 @@ from ..errors import ConfigError
 from ..vehicle.trim import TrimResult
 
 __all__ = ["Scenario", "ScenarioType", "ManoeuvreParams", "EnvelopeParams", "PaperParams", "TurnParams",
-           "ClimbTurnParams", "SCENARIOS", "MODES", "COMMANDS", "parse_params", "validate_params", "get_scenario",
+           "ClimbTurnParams", "SCENARIOS", "MODES", "COMMANDS", "parse_params", "get_scenario",
            "check_commands"]
 
 COMMANDS = {"attitude": ("alpha_c", "beta_c", "mu_c", "V_c"), "flight_path": ("gamma_c", "chi_c", "beta_c", "V_c")}
@@ -437,14 +437,6 @@ def parse_params(name: str, params: Mapping[str, Any] | None = None
         if k not in known:
             raise ConfigError(f"{_PREFIX}.{k}", v, f"one of the parameters of scenario '{name}': {known}")
     return cls(**{str(k): v for k, v in params.items()})
-
-
-def validate_params(name: str, params: Mapping[str, Any] | None = None) -> None:
-    """Check ``scenario.params`` of scenario ``name`` without building it (for config validation).
-
-    Raises :class:`~hsuav_torch.errors.ConfigError` exactly as :func:`parse_params` does.
-    """
-    parse_params(name, params)
 
 
 def get_scenario(name: str, params: Mapping[str, Any] | None = None) -> Scenario:
