@@ -130,8 +130,9 @@ class WingedCone:
     roll transfer; x_cg > 0 aft. Side force C = qbar S C_Y acts along the wind y axis. Rate damping
     uses pb/2V, q cbar/2V, rb/2V with rates in rad/s. Thrust acts along body x through the c.g.
 
-    :meth:`step`, :meth:`derivatives` and :meth:`control_effectiveness` check their x and u; the other methods check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are
-    named (:mod:`.state`), the closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
+    :meth:`step`, :meth:`derivatives` and :meth:`control_effectiveness` check their x and u; the other methods
+    check theirs (x, u, alpha, mach) when x or u is a tensor, and nothing when both are named (:mod:`.state`), the
+    closed loop's form. A check raises :class:`~hsuav_torch.errors.ArgumentError` on a
     wrong type, shape, dtype or device, on batch sizes that do not broadcast with B, or on NaN or inf (a host
     synchronisation).
 
