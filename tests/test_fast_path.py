@@ -689,7 +689,7 @@ def test_the_period_is_a_pure_function_of_its_carry(scenario: str) -> None:
 def test_structured_errors_in_the_compiled_formulation_equal_eager(monkeypatch) -> None:
     """The plant's derivatives with every structured error term (uncertainty=structured's amplitudes, x 4 so that
     each term acts visibly) with the compile-time branches taken, against the eager ones; the terms change them.
-    (A compiled run with them, experiment=envelope at B = 2, equalled the eager one to 1e-13 in x, session 10.)"""
+    (A compiled run with them, experiment=envelope at B = 2, equalled the eager one to 1e-13 in x.)"""
     from hsuav_torch.vehicle.uncertainty import STRUCTURED_ERRORS
 
     B, g = 16, torch.Generator().manual_seed(5)
@@ -771,5 +771,3 @@ def test_guards_are_checked_unless_a_call_follows_the_last(tmp_path) -> None:
             run(carry, x.double())
         with pytest.raises(RuntimeError, match="does not fit this call"):
             run({"y": torch.zeros(8)[::2]}, x)
-
-
