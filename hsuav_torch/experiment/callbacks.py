@@ -1,4 +1,5 @@
-"""Hydra callbacks of the app (``hydra.callbacks`` in conf/config.yaml): a sweep that stops cleanly on Ctrl-C.
+"""Hydra callbacks of the app (``hydra.callbacks`` in conf/config.yaml): a sweep that stops cleanly on Ctrl-C, and a
+sweep whose jobs come out identical said so at its end (:class:`SweepWarnings`).
 
 A parallel launcher (joblib, submitit) runs the jobs in other processes. Left to itself, its parent process
 turns a Ctrl-C into KeyboardInterrupt and kills the workers at once, some of them while they write their
@@ -11,6 +12,7 @@ they have, with exit status 1 and the jobs' partial results in place. A second s
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 from pathlib import Path
@@ -19,7 +21,10 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-__all__ = ["SweepInterrupt", "STOP_MARKER", "stop_marker"]
+from .outputs import write_json
+from .run_warnings import identical_groups, tracking_signature
+
+__all__ = ["SweepInterrupt", "SweepWarnings", "STOP_MARKER", "stop_marker", "identical_jobs"]
 
 log = logging.getLogger(__name__)
 STOP_MARKER = ".stop_requested"
@@ -63,3 +68,40 @@ class SweepInterrupt(Callback):
             return
         log.warning("signal %d: every job stops after its current controller period and writes its partial results; "
                     "jobs not started are skipped (again to abort at once)", signum)
+
+
+def identical_jobs(sweep_dir: str | Path) -> list[str]:
+    """Compare the complete jobs of the sweep in ``sweep_dir`` (the directories holding a metrics.json of a run that
+    reached its end) by their tracking errors (:func:`~hsuav_torch.experiment.run_warnings.tracking_signature`); for
+    each group that agrees to round-off, a message naming its jobs, also appended to the ``warnings`` of each of
+    their metrics.json. Returns the messages."""
+    jobs = []
+    for path in sorted(Path(sweep_dir).glob("*/metrics.json")):
+        try:
+            metrics = json.loads(path.read_text())
+        except (OSError, ValueError):  # a job that failed while writing: its error.txt says why
+            continue
+        if not metrics.get("partial", True):
+            jobs.append((path, metrics))
+    out = []
+    for dtype in sorted({m["config"]["sim"]["dtype"] for _, m in jobs}):
+        same = [(p, m) for p, m in jobs if m["config"]["sim"]["dtype"] == dtype]
+        for group in identical_groups([tracking_signature(m) for _, m in same], dtype):
+            names = [same[i][0].parent.name for i in group]
+            message = (f"jobs {', '.join(names)} come out identical to round-off (every tracked angle's RMS and peak "
+                       "error): the settings they differ in change nothing in these runs")
+            out.append(message)
+            for i in group:
+                path, metrics = same[i]
+                metrics["warnings"] = list(metrics.get("warnings", ())) + [message]
+                write_json(path, metrics)
+    return out
+
+
+class SweepWarnings(Callback):
+    """At a multirun's end, in its parent process: a warning (the log and each job's metrics.json) for jobs that come
+    out identical to round-off (:func:`identical_jobs`), a sweep whose comparison would show nothing."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        for message in identical_jobs(config.hydra.sweep.dir):
+            log.warning(message)

@@ -146,6 +146,18 @@ class Scenario:
         if not callable(self.commands):
             raise ConfigError("scenario.commands", self.commands, "a callable (t [s], trim) -> dict of commands")
 
+    def first_change(self, tr: TrimResult, until: float, dt: float) -> float | None:
+        """The first of the times t = k ``dt`` < ``until`` (s; k = 1, 2, ...) at which a command differs from its
+        value at t = 0, or None when every command holds its t = 0 value there. ``dt``: the controller period (s),
+        the instants at which a run samples the commands; found by evaluating :attr:`commands`, so it holds for any
+        scenario."""
+        start, k = self.commands(0.0, tr), 1
+        while k * dt < until:
+            if self.commands(k * dt, tr) != start:
+                return k * dt
+            k += 1
+        return None
+
 
 def check_commands(scenario: Scenario, tr: TrimResult, duration: float, key: str = "scenario") -> None:
     """Check, before a run, that ``scenario.commands`` gives every command of its mode (:data:`COMMANDS`) as a finite
