@@ -220,7 +220,7 @@ def test_law_is_pure_and_is_what_adapt_applies(kind: str) -> None:
     weights = net.adapted()
     new = net.law(weights, X, z, DT, torch.tensor([True, True, False, True]))
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())  # pure
-    assert set(new) == set(net._gains()) and all(new[k].shape == weights[k].shape for k in new)
+    assert set(new) == set(net.adapted()) and all(new[k].shape == weights[k].shape for k in new)
     N_new = torch.func.functional_call(net, new, (X,))
     torch.testing.assert_close(net.output(new, X), N_new, rtol=0, atol=0)
     v_new = net.robust(new, X, z)
@@ -228,7 +228,8 @@ def test_law_is_pure_and_is_what_adapt_applies(kind: str) -> None:
     net.adapt(X, z, DT, torch.tensor([True, True, False, True]))
     for k, v in net.adapted().items():
         assert torch.equal(v, new[k]) and v.data_ptr() == storage[k], k
-        assert torch.equal(v[2], before[k][2]), k  # inactive environment kept
+        if k in net._gains():  # the weights; carried state (concurrent learning's previous signals) moves on
+            assert torch.equal(v[2], before[k][2]), k  # inactive environment kept
     torch.testing.assert_close(net(X), N_new, rtol=0, atol=0)
     torch.testing.assert_close(net.robust(net.adapted(), X, z), v_new, rtol=0, atol=0)
     net.load_adapted(weights)

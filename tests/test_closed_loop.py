@@ -7,7 +7,6 @@ import math
 import pytest
 import torch
 
-from hsuav_torch.approximators import APPROXIMATORS
 from hsuav_torch.experiment.config import ExperimentConfig
 from hsuav_torch.experiment.simulation import simulate
 
@@ -55,7 +54,7 @@ def monte_carlo(shared_cache):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", sorted(APPROXIMATORS))
+@pytest.mark.parametrize("kind", ["bias", "mlp", "none", "rbf", "rbf_full"])  # the catalog's: tests/test_catalog.py
 def test_monte_carlo_stays_bounded(monte_carlo, kind: str) -> None:
     """Every vehicle the feasibility screen passes (pitch-trimmable over the commands with 3 deg of the 20 deg of
     elevon left for the transients, the default sim.feasibility.margin_deg) stays inside tight bounds. Seed 0's 32

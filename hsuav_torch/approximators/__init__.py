@@ -5,12 +5,18 @@ from __future__ import annotations
 from ..errors import ConfigError
 from .base import APPROXIMATOR_PARAMETERS, Approximator
 from .bias import AdaptiveBias
+from .chebyshev import Chebyshev
+from .concurrent import ConcurrentRBF
+from .deep import Deep
+from .fuzzy import Fuzzy
+from .min_learning import MinLearning
 from .mlp import MLP
 from .rbf import RBF
 from .rbf_full import FullyTunedRBF
 from .zero import Zero
 
-__all__ = ["Approximator", "APPROXIMATOR_PARAMETERS", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero", "APPROXIMATORS", "get_approximator"]
+__all__ = ["Approximator", "APPROXIMATOR_PARAMETERS", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
+           "MinLearning", "Chebyshev", "Fuzzy", "Deep", "ConcurrentRBF", "APPROXIMATORS", "get_approximator"]
 
 APPROXIMATORS: dict[str, type[Approximator]] = {
     "rbf": RBF,
@@ -18,11 +24,17 @@ APPROXIMATORS: dict[str, type[Approximator]] = {
     "mlp": MLP,
     "bias": AdaptiveBias,
     "none": Zero,
+    "min_learning": MinLearning,
+    "chebyshev": Chebyshev,
+    "fuzzy": Fuzzy,
+    "deep": Deep,
+    "concurrent": ConcurrentRBF,
 }
 
 
 def get_approximator(name: str) -> type[Approximator]:
-    """The approximator class registered as ``name`` ("rbf", "rbf_full", "mlp", "bias", "none")."""
+    """The approximator class registered as ``name`` (a key of :data:`APPROXIMATORS`: "rbf", "rbf_full", "mlp",
+    "bias", "none", "min_learning", "chebyshev", "fuzzy", "deep", "concurrent")."""
     try:
         return APPROXIMATORS[name]
     except KeyError:

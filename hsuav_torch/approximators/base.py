@@ -34,6 +34,13 @@ class Approximator(nn.Module):
     taken (an analysis, with autograd on) it flows through the laws as the closed loop runs them. The laws are written for error dynamics
     ``z_dot = -k z + Delta(X) - N(X) - v + ...`` (docs/controller.md#adaptive-laws): N approximates Delta.
 
+    State beyond the weights: a scheme that carries per-environment state other than its weights from period to
+    period (the history stack of concurrent learning, :class:`~hsuav_torch.approximators.concurrent.ConcurrentRBF`)
+    names those buffers in :meth:`_carried_state`. :meth:`adapted` then lists the weights and that state, ``law``
+    returns the new values of all of them, and the closed loop carries, logs and writes back (``state_dict``) the
+    lot as it does the weights, eager and compiled alike; ``_gains()`` still lists only the weights that have a
+    gain, so :meth:`weight_norms` and :meth:`lyapunov_weights` read the weights alone.
+
     Parameters
     ----------
     n_in, n_out : int, input and output sizes (X: [B, n_in], N and z: [B, n_out]). From 256 environments on, the
@@ -93,8 +100,9 @@ class Approximator(nn.Module):
         raise NotImplementedError
 
     def adapted(self) -> dict[str, Tensor]:
-        """The adapted weights, name -> buffer (the names of ``_gains()``), as :meth:`law` takes them."""
-        return {name: getattr(self, name) for name in self._gains()}
+        """The adapted weights and carried state, name -> buffer (the names of ``_gains()``, then those of
+        :meth:`_carried_state`), as :meth:`law` takes and returns them."""
+        return {name: getattr(self, name) for name in (*self._gains(), *self._carried_state())}
 
     def adapt(self, X: Tensor, z: Tensor, dt: float, active: Tensor | None = None) -> None:
         """Advance the weights by ``dt`` (s) with :meth:`law`, in place (the buffers keep their storage)."""
@@ -124,6 +132,15 @@ class Approximator(nn.Module):
             total = total + 0.5 * self._deviation(name, weights[name]).flatten(1).pow(2).sum(1) / gain
         return total
 
+    def adaptation_gains(self) -> dict[str, Tensor]:
+        """Adapted weight name -> its adaptation gain [B] (a subclass says which in ``_gains``)."""
+        return self._gains()
+
+    def deviation(self, name: str, value: Tensor) -> Tensor:
+        """``value`` of the adapted tensor ``name`` from its reference: itself for weights (W* = 0), the change from
+        the initial values for centres and widths (a subclass says how in ``_deviation``)."""
+        return self._deviation(name, value)
+
     @classmethod
     def state_elements(cls, n_in: int, n_out: int, **hyper: object) -> int:
         """Numbers of adapted state per environment that ``cls(n_in, n_out, B, **hyper)`` would hold, computed without
@@ -134,6 +151,11 @@ class Approximator(nn.Module):
     def _gains(self) -> dict[str, Tensor]:
         """Adapted buffer name -> its adaptation gain [B]."""
         return {}
+
+    def _carried_state(self) -> tuple[str, ...]:
+        """Names of the buffers [B, rows, cols] other than the weights that :meth:`law` advances and the closed loop
+        carries from period to period (none by default)."""
+        return ()
 
     def _deviation(self, name: str, value: Tensor) -> Tensor:
         """``value`` of the adapted tensor ``name`` from its reference (W* = 0; centres and widths: their initial
