@@ -113,9 +113,12 @@ class FeasibilityConfig:
     # statistics and the objective); "resample" replaces it by the next environment indices past the batch's
     # (sim.env_ids records the ones flown) until a feasible one is found.
     infeasible: str = "keep"
-    # deg of each surface's travel left beyond the trim for the transients: a +-15 deg bank reversal of the manoeuvre
-    # uses up to ~7-10 deg of differential elevon for a moment (nominal vehicle: peak |delta_a| 9.9 deg), so a
-    # vehicle that needs more than 17 of its 20 deg for pitch trim has little left (docs/results.md).
+    # deg of every surface's travel that a vehicle must keep beyond the steady trims the screen computes (the pitch
+    # trim at every commanded alpha; the steady flight, turn and sideslip trims): the authority the controller needs
+    # for the transients, since the alpha steps and the +-15 deg bank reversals take up to ~7-10 deg of differential
+    # elevon for a moment (nominal vehicle: peak |delta_a| 9.9 deg). A vehicle that trims only within the last 3 deg
+    # of its 20 deg cannot fly the manoeuvre whatever the controller, and is screened out rather than counted as a
+    # controller failure. The one declared margin: README and docs/benchmark_method.md say the same.
     margin_deg: float = 3.0
     max_resample_rounds: int = 20
 

@@ -100,7 +100,7 @@ def _check_trim(t: TrimResult, plant: WingedCone, limit: float, condition: str, 
 
 
 def screen(plant: WingedCone, scenario: Scenario, tr: TrimResult, duration: float, mach: float, altitude: float,
-           max_deflection: float, margin: float = math.radians(1.0), sample_dt: float = 0.05,
+           max_deflection: float, margin: float, sample_dt: float = 0.05,
            alpha_points: int = 9) -> Feasibility:
     """Screen every environment of ``plant`` for the commands ``scenario`` gives over ``duration`` (s).
 
@@ -109,7 +109,8 @@ def screen(plant: WingedCone, scenario: Scenario, tr: TrimResult, duration: floa
     plant : WingedCone, the true plant (B environments, with their uncertainty)
     scenario, tr : the scenario and the nominal trim its commands refer to
     duration : s;  mach, altitude (m) : the flight condition trims are computed at
-    max_deflection : rad, the actuators' position limit;  margin : rad (>= 0) left for manoeuvring
+    max_deflection : rad, the actuators' position limit;  margin : rad (>= 0) of every surface's travel left beyond
+        the steady trims for manoeuvring (a run passes ``sim.feasibility.margin_deg``, the one declared value)
     sample_dt : s between the command samples the extremes are read from;  alpha_points : grid over the alpha range
 
     Returns
