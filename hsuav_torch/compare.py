@@ -265,9 +265,9 @@ def aggregate(runs: list[dict], by: list[str] | None = None, chatter_deg_s: floa
     A group has ``values`` (its value of each group key), ``runs``, ``seeds`` (the number of distinct seeds, see
     :func:`run_seed`), ``n_envs``, ``n_infeasible``, ``n_failures`` (divergences of feasible environments),
     ``partial`` (its partial runs), ``n_chatter`` (valid environments whose ``rate_rms_deg_s`` is above
-    ``chatter_deg_s``: :func:`chatter_count`), per metric an array of the finite values of the valid environments (feasible, not
-    diverged) of every run of the group (null entries left out), and ``seed_means``: per metric ``{seed: mean over
-    that seed's valid environments}`` (seeds without a value left out).
+    ``chatter_deg_s``: :func:`chatter_count`), per metric an array of the finite values of the valid environments
+    (feasible, not diverged) of every run of the group (null entries left out), and ``seed_means``: per metric
+    ``{seed: mean over that seed's valid environments}`` (seeds without a value left out).
     """
     keys = _group_keys(runs, by)
     groups: dict[str, dict] = {}
@@ -614,7 +614,8 @@ def _paired_markdown(paired: dict, metrics: list[str], round_off: list[str], fam
                f"{c['valid_pairs']} valid in both ({c['vehicles'] - c['valid_pairs']} infeasible or diverged in "
                f"either run left out){partial}.", "",
                "| metric | pairs | baseline mean | group mean | mean difference ± 95 % CI | per-seed mean differences "
-               "(seed: value) | group lower | Holm: adjusted p | Holm: ± (level) |", "|---|---|---|---|---|---|---|---|---|"]
+               "(seed: value) | group lower | Holm: adjusted p | Holm: ± (level) |",
+               "|---|---|---|---|---|---|---|---|---|"]
         for m in metrics:
             s = c["metrics"].get(m)
             if s is None or m in round_off:

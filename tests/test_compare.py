@@ -446,7 +446,8 @@ def _t4_cdf(t: float) -> float:
 
 def _t4_quantile(p: float) -> float:
     """Student t quantile with 4 degrees of freedom in closed form (Shaw 2006, "Sampling Student's T distribution",
-    J. Comput. Finance 9(4), eq. for n = 4): a = 4 p (1 - p), q = cos(arccos(sqrt a) / 3) / sqrt a, t = 2 sqrt(q - 1)."""
+    J. Comput. Finance 9(4), eq. for n = 4): a = 4 p (1 - p), q = cos(arccos(sqrt a) / 3) / sqrt a,
+    t = 2 sqrt(q - 1)."""
     a = 4.0 * p * (1.0 - p)
     q = math.cos(math.acos(math.sqrt(a)) / 3.0) / math.sqrt(a)
     return 2.0 * math.sqrt(q - 1.0)

@@ -278,8 +278,8 @@ def _refine(approx: Approximator, start: dict[str, Tensor], fitted: tuple[str, .
 def closed_loop_samples(cfg: Any, every: int = 10, loops: tuple[str, ...] = _LOOPS
                         ) -> tuple[dict[str, LoopSamples], dict[str, Approximator], dict[str, dict[str, Tensor]]]:
     """Fly ``cfg`` (an :class:`~hsuav_torch.experiment.config.ExperimentConfig`, OmegaConf object or dict, or its
-    :class:`~hsuav_torch.experiment.plan.RunPlan`; its feasibility screen as configured) eagerly with the lumped-uncertainty telemetry on, and sample each step of
-    ``loops`` every ``every`` controller periods.
+    :class:`~hsuav_torch.experiment.plan.RunPlan`; its feasibility screen as configured) eagerly with the
+    lumped-uncertainty telemetry on, and sample each step of ``loops`` every ``every`` controller periods.
 
     Returns
     -------
