@@ -59,17 +59,19 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
     The split times the plant step, the controller and the adaptive laws on their own, in eager mode.
     """
     from hsuav_torch._lowering import PrecompiledStep
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period, intra_op_threads
     from hsuav_torch.sim.result import SignalRecorder
 
     cfg = _cfg(batch, dtype, device)
     cfg.sim.compile = compiled
     cfg = as_experiment_config(cfg)
-    vehicle, plant, ctrl, scenario, tr = build(cfg)
+    plan = resolve(cfg)
+    vehicle, plant, ctrl, scenario, tr = build(plan)
     dt_ = {"float32": torch.float32, "float64": torch.float64}[dtype]
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
+    period, carry, table = controller_period(plan, plant, ctrl, tr, 1, outputs="state")  # no logging
     run = PrecompiledStep(period, batch) if compiled else period
-    row = table[0]
+    row = period.inputs(carry, 0.0, table[0])  # no faults: the inputs of every period
     with intra_op_threads(batch), torch.no_grad() if compiled else torch.inference_mode():  # as simulate runs
 
         def loop(n: int) -> None:
@@ -104,7 +106,7 @@ def measure_package(batch: int, dtype: str, device: str, steps: int, compiled: b
         if not compiled:
             c = period.control(carry, row)
             x, u, cmd = c["x"], c["u_meas"], c["cmd"]
-            split["plant"] = timed(lambda: plant.step(carry.s, c["u_cmd"], cfg.sim.dt, warn=False))
+            split["plant"] = timed(lambda: plant.step(carry.s, c["u_cmd"], cfg.sim.dt, warn=False, faults=row.faults))
             split["controller"] = timed(lambda: ctrl.step(carry.controller, x, u, cmd))
             X = torch.zeros(batch, 3, dtype=dt_, device=device)
             z = torch.full((batch, 3), 1e-3, dtype=dt_, device=device)

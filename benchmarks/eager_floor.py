@@ -62,13 +62,15 @@ def _median_time(fn, repeats: int, number: int) -> float:
 
 def measure_batch(batch: int, dtype: str, periods: int) -> dict:
     """Operations per eager period, its time (s), and the cheapest operation's time (s), at one batch size."""
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period, intra_op_threads
 
     cfg = as_experiment_config(_cfg(batch, dtype, "cpu"))
     cfg.sim.compile = False
-    _, plant, ctrl, scenario, tr = build(cfg)
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1, outputs="state")  # no logging
-    row = table[0]
+    plan = resolve(cfg)
+    _, plant, ctrl, scenario, tr = build(plan)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, 1, outputs="state")  # no logging
+    row = period.inputs(carry, 0.0, table[0])  # no faults: the inputs of every period
     state = {"carry": carry}
 
     def one() -> None:

@@ -11,7 +11,7 @@ inductor fuses into the period's loops over the batch:
 * :func:`segment_lookup`: a table lookup by segment as a chain of ``where`` with the entries as constants (an integer
   index made inductor emit a bounds-checked scalar loop);
 * :func:`small_sum`: sums over a few entries as additions (as reductions inductor parallelised the MLP's 8 hidden
-  units with an OpenMP barrier per environment: 15 ms of a 17 ms controller step at B = 4096);
+  units with an OpenMP barrier per environment);
 * :func:`batch_last`: the storage layout of the MLP's weights at large batches (B innermost in memory), and
   :func:`stack_columns` and :func:`with_ones_column`, the same layout for the approximators' inputs and errors;
 * :func:`repeat`: a loop whose body is traced and compiled once, a ``while_loop`` (RK4's four stages: one derivative
@@ -60,31 +60,21 @@ def compiled() -> bool:
 
 # --- how a period is compiled ------------------------------------------------------------------------------------
 # Large batches: inductor's vectorisation forced on, over all cores (its heuristic falls back to scalar C++ loops
-# for any fused kernel with 35 or more strided loads), without a masked vectorised loop for the batch's tail (a
-# batch that is not a multiple of the vector width ends in a scalar loop): inductor generates each kernel twice
-# instead of three times, which cut a cold compile at B = 4096 from 66 to 57 s in an A/B, the period as fast (2.84
-# against 2.99 ms; session 15). Small batches: scalar C++ only (no vectorised loops, whose
-# lanes would be mostly masked tails: the compile's code generation and C++ compile take half as long, and the
-# period runs as fast at B = 1 and faster at B = 32, docs/performance.md, session 12) on one thread (at B = 1 the
-# OpenMP barrier between fused loops costs more than the loops), the kernels and the C++ wrapper compiled as two
-# files (cpp_wrapper_build_separate: the wrapper at -O1), and the per-call cost of the graph's ~250 small buffers
-# cut: the C++ wrapper instead of Python allocating them, cats computed elementwise instead of as ~320 aliasing views
-# of their output (force_pointwise_cat; at B >= 256 it makes a 9 MB C++ kernel that takes many minutes to compile). Not
-# inductor's memory planning (one pool allocation for the graph's buffers instead of one each, used in sessions
-# 12-13): with a while_loop (:func:`repeat`) in the graph, torch 2.13's planner emits C++ that uses a pool outside
-# the scope it declares it in ("intermediates", its default) or a period with wrong values ("outputs"); without it
-# the period costs the same (0.196 against 0.194 ms at B = 1, session 14). At every batch size no second per-call check
-# of the ~145 input layouts in the graph's wrapper (size_asserts; the guards check them, PrecompiledStep): at B = 4096
-# the Python wrapper's ~265 assert_size_stride calls per period cost ~0.05-0.2 ms (1.97-2.01 against 2.00-2.25 ms per
-# period, session 18).
+# for a fused kernel with many strided loads), without a masked vectorised loop for the batch's tail (each kernel is
+# generated twice instead of three times). Small batches: scalar C++ only (vector lanes would be mostly masked
+# tails) on one thread (at B = 1 the OpenMP barrier between fused loops costs more than the loops), the kernels and
+# the C++ wrapper compiled as two files (the wrapper at -O1), the wrapper allocating the graph's small buffers, and
+# cats computed elementwise (force_pointwise_cat; at B >= 256 it makes a kernel that takes minutes to compile). No
+# memory planning: with a while_loop in the graph (:func:`repeat`) torch 2.13's planner emits C++ that uses a pool
+# outside its scope. No size_asserts: the guards check the input layouts already (PrecompiledStep). The measurements
+# behind each choice: docs/performance.md.
 INDUCTOR_OPTIONS = {"cpp.enable_tiling_heuristics": False, "cpp.enable_loop_tail_vec": False, "size_asserts": False}
 SMALL_BATCH_OPTIONS = {"cpp.threads": 1, "cpp.vec_isa_ok": False, "cpp_wrapper": True,
                        "cpp_wrapper_build_separate": True, "force_pointwise_cat": True,
                        "size_asserts": False}
 SMALL_BATCH = 256
-# s, what a cold compile of a controller period costs on the 2-core machine with the options of a small and of a
-# large batch, inside a run (docs/performance.md, session 17: 35-40 s alone and 38-48 s inside runs at B = 1 to 192,
-# 43 s alone at B = 4096).
+# s, what a cold compile of a controller period costs on the 2-core machine inside a run, with the options of a small
+# and of a large batch (measured: docs/performance.md).
 COLD_COMPILE_S = {"small": 45.0, "large": 45.0}
 
 
@@ -97,16 +87,14 @@ class PrecompiledStep:
     The whole step is traced once into one graph (``torch.compile(fullgraph=True).aot_compile``) and saved with
     its guards in ``<cache>/<key>.pt2``. It returns the next carry as new tensors, in the layout (strides) of the
     carry it was given, so that the guards of the next call hold (a carry made by
-    :func:`~hsuav_torch.sim.closed_loop.own` starts so). Writing the next carry into the given one in place instead
-    was slower at B = 1 (0.34 against 0.20 ms per period), as fast at B = 4096 (2.9-3.1 against 3.0 ms) and compiled
-    longer at both (93 against 59 s, 114-126 against 103 s; session 13, docs/performance.md).
-    The key digests what decides the graph: the step's structure (every
+    :func:`~hsuav_torch.sim.closed_loop.own` starts so; writing it into the given one in place instead was slower and
+    compiled longer, docs/performance.md). The key digests what decides the graph: the step's structure (every
     attribute reached from it and from the call's arguments, with the layout of each tensor but not its values, and
     every Python number and string by value), the source of the package and of every other module that defines a
     class or function found there (a user's approximator), the batch size, inductor's options, torch's version, the
     number of threads and the CPU's capability (its vector instructions). Values held in tensors (parameters,
-    uncertainty draws, weights, states) are not part of it: another seed, gain or parameter grid loads the same file,
-    in ~1-3 s instead of the ~1-2 min of a compile, and starts simulating without tracing anything. A loaded step is
+    uncertainty draws, weights, states) are not part of it: another seed, gain or parameter grid loads the same file
+    and starts simulating without tracing anything. A loaded step is
     used only if its guards (the layout of every tensor it reads, the Python values it was traced with) hold for the
     run; else it is compiled again. A call whose guards fail raises rather than run a stale graph (below).
     Concurrent sweep jobs that need the same file compile it once (a file lock); the others wait and load it.
@@ -115,18 +103,17 @@ class PrecompiledStep:
     ``seconds`` and ``path``; ``cold_compile_s`` is what a compile of it costs on the 2-core machine (s, measured:
     :data:`COLD_COMPILE_S`).
 
-    **Guards.** A call checks the guards (~1,700 checks over ~150 tensors: 0.04-0.07 ms at B = 1, a third of the
-    period, and 0.1-0.4 ms at B = 4096, where the period's kernels have just evicted the objects they read from the
-    caches; session 18) and raises if they fail, except a call that *follows* the previous one: its carry is the
-    carry the previous call returned (the very object, its layout the graph's), its other arguments are tensors of
-    the layouts (dtype, device, shape, strides) of the last checked call, the grad mode is the same, and a call with a
+    **Guards.** A call checks the guards (about two thousand checks over the period's tensors, a sizeable part of a
+    small period's cost: docs/performance.md) and raises if they fail, except a call that *follows* the previous one: its carry is the
+    carry the previous call returned (the very object, its layout the graph's), its other arguments (pytrees of
+    tensors: the period's inputs) are of the structure and layouts (dtype, device, shape, strides) of the last checked
+    call, the grad mode is the same, and a call with a
     returned carry has passed the guards before (``checks`` counts the checked calls). That is every period of a run
     after its second, as :func:`torch.compiler.set_stance`'s ``skip_guard_eval_unsafe`` skips them for a warmed-up
     loop. What the guards would check then cannot have changed, as long as the step's own state (its attributes)
-    changes between calls only in value: its tensors written in place, or rebound to tensors of the same layout,
-    as :meth:`~hsuav_torch.sim.closed_loop.ControllerPeriod.prepare` does with the faults and the disturbance. A
-    carry edited or rebuilt by the host (a divergence record, :func:`~hsuav_torch.sim.closed_loop.own`, stuck
-    surfaces held) is another object: that call is checked in full.
+    does not change between calls: what varies with time enters as the call's inputs
+    (:class:`~hsuav_torch.sim.closed_loop.PeriodInputs`). A carry edited or rebuilt by the host (a divergence record,
+    :func:`~hsuav_torch.sim.closed_loop.own`) is another object: that call is checked in full.
     """
 
     _IN_PROCESS: dict[str, Any] = {}
@@ -215,8 +202,8 @@ def _aot_compile(compiling: Any, args: tuple) -> Any:
     autograd's pass that turns the graph's Python floats into tensors (dynamo traces them as symbols) finds one it
     must specialise after all: it records the float and raises ``TensorifyScalarRestartAnalysis``, which
     ``torch.compile``'s frame compiler catches to trace again with the float a constant, and ``aot_compile`` (torch
-    2.13) lets through. Every run with sensor faults (``faults.sensor_noise``, ``faults.sensor_bias``) raised it: its
-    compile failed (found in session 18); it now traces twice (one float specialised, of value 0.0)."""
+    2.13) lets through. A run with sensor faults (``faults.sensor_noise``, ``faults.sensor_bias``) raises it; it then
+    traces twice (one float specialised, of value 0.0)."""
     for _ in range(_RESTARTS):
         try:
             return compiling.aot_compile((args, {}))
@@ -234,11 +221,13 @@ def _failed_guards(fn: Any, step: Callable, args: tuple) -> Any:
 
 
 def _layout(args: tuple) -> tuple | None:
-    """What the guards check of tensors ``args`` (dtype, device, shape, strides), with the grad mode; None if any is
-    not a tensor (such a call is always checked in full)."""
-    if not all(isinstance(a, Tensor) for a in args):
+    """What the guards check of the tensors of ``args`` (pytrees: the period's inputs; dtype, device, shape, strides),
+    with the grad mode and the pytrees' structure; None if any leaf is not a tensor (such a call is always checked in
+    full)."""
+    leaves, spec = pytree.tree_flatten(args)
+    if not all(isinstance(a, Tensor) for a in leaves):
         return None
-    return (torch.is_grad_enabled(), *((a.dtype, a.device, a.shape, a.stride()) for a in args))
+    return (torch.is_grad_enabled(), spec, *((a.dtype, a.device, a.shape, a.stride()) for a in leaves))
 
 
 def _call_step(step: Callable, *args: Any) -> Any:
@@ -252,8 +241,7 @@ def _call_step(step: Callable, *args: Any) -> Any:
 def _release_compile_memory() -> None:
     """Return what a compile allocated and freed to the system (a full garbage collection, then glibc's
     ``malloc_trim`` where the C library has it): in a heap left fragmented by a compile, the compiled period's
-    per-call buffers cost more to allocate than in a process that loaded it (B = 32: 0.355 against 0.332 ms per
-    period, which this brings back; session 14)."""
+    per-call buffers cost more to allocate than in a process that loaded it (docs/performance.md)."""
     gc.collect()
     trim = getattr(ctypes.CDLL(None), "malloc_trim", None)
     if trim is not None:
@@ -264,13 +252,12 @@ def _forget_vector_isa() -> None:
     """Clear inductor's caches of the CPU's vector instruction sets. inductor fills them the first time it asks, under
     the options then in force, and keeps them for the process: after a step compiled or loaded with the small-batch
     options (``cpp.vec_isa_ok=False``), a large-batch step compiled in the same process was built without its
-    vectorised loops (B = 4096: 6.7 against 2.9 ms per period, session 13). Every class's cache: with only
-    ``VecAMX``'s cleared (sessions 13-15), ``VecAVX512`` kept the False it had cached under the small-batch options,
-    and the large-batch step's kernels were generated for AVX2's 8 lanes and built with the AVX-512 flags of 16: a
-    step so compiled ran slow in that process and corrupted the heap of every process that loaded it ("double free
-    or corruption", session 16). Called before every compile and load. Checking the instruction sets again builds a
-    test library per set (found in inductor's cache after the first time) and loads each in a child process, 2-7 s in
-    all: the children's answers are kept for the process (:func:`_remember_probes`)."""
+    vectorised loops. Every class's cache: with only ``VecAMX``'s cleared, ``VecAVX512`` keeps the False it cached
+    under the small-batch options, and a large-batch step's kernels are generated for AVX2's 8 lanes and built with
+    the AVX-512 flags of 16, which corrupts the heap of every process that loads it. Called before every compile and
+    load. Checking the instruction sets again builds a test library per set (found in inductor's cache after the
+    first time) and loads each in a child process: the children's answers are kept for the process
+    (:func:`_remember_probes`)."""
     from torch._inductor import cpu_vec_isa
 
     _remember_probes(cpu_vec_isa.VecISA)
@@ -312,9 +299,9 @@ def _remember_probes(isa_class: type) -> None:
 
 def _check_vector_isa_meanwhile() -> threading.Thread:
     """Start inductor's check of the CPU's vector instruction sets (after :func:`_forget_vector_isa`) in a thread, and
-    return it. In a fresh inductor cache the check builds a test library per instruction set, 11-12 s of g++ on the
-    2-core machine (session 17), which inductor does when it generates the first kernel, after tracing, functionalising
-    and lowering the period (~20 s of Python on one core): in a thread, on the other core, it is done by then. If
+    return it. In a fresh inductor cache the check builds a test library per instruction set with g++, which inductor
+    does when it generates the first kernel, after tracing, functionalising and lowering the period (Python on one
+    core): in a thread, on the other core, it is done by then. If
     inductor asks before the thread has finished, it checks the sets itself; each set's build holds a file lock, so
     neither builds a library twice."""
     from torch._inductor import cpu_vec_isa
@@ -325,16 +312,15 @@ def _check_vector_isa_meanwhile() -> threading.Thread:
 
 
 def _shorten_code_generation() -> None:
-    """Two fixes to torch's inductor (2.13) that cut its kernel code generation by a third to a half (B = 4096: 41-42
-    to 24-27 s, B = 1: 9-13 to 6 s; session 17) and leave the code it generates as it was (the same files, by content
-    hash). Applied once per process, before the first compile:
+    """Two fixes to torch's inductor (2.13) that cut its kernel code generation by a third to a half
+    (docs/performance.md) and leave the code it generates as it was (the same files, by content hash). Applied once per process, before the first compile:
 
     * ``DtypePropagationOpsHandler`` is a singleton whose ``__init__`` (~300 ``setattr`` and a ``dir``) runs again at
-      every construction, and inductor constructs it for every operation of every kernel (~51,000 at B = 4096). It
+      every construction, and inductor constructs it for every operation of every kernel. It
       now runs again only when inductor's rule tables have changed size.
     * ``ValueRanges.tighten`` intersects a CSE'd variable's value range with the range of another use of it by
-      building sympy ``Max`` and ``Min`` of the bounds, even when the two ranges are one and the same (99 % of the
-      ~22,000 calls at B = 1). Then it now returns the range itself, which is their intersection.
+      building sympy ``Max`` and ``Min`` of the bounds, even when the two ranges are one and the same (nearly every
+      call). Then it now returns the range itself, which is their intersection.
     """
     from torch._inductor import utils
     from torch._inductor.codegen import common
@@ -374,7 +360,7 @@ def _load(path: Path, options: Mapping[str, Any]) -> Any:
     """The step saved in ``path``, or None if there is none or it cannot be read (then it is compiled again).
     ``options``: inductor's options it was compiled with, in force while it loads: the C++ code is built (or found
     in inductor's cache) then, with the compiler flags they decide (without them a scalar-only step was rebuilt with
-    the machine's vector flags, 14-18 s at B = 1, at its first load in every new cache)."""
+    the machine's vector flags at its first load in every new cache)."""
     if not path.exists():
         return None
     try:
@@ -498,7 +484,7 @@ def _source_digest(module: str) -> str:
 def batch_last(t: Tensor) -> Tensor:
     """A copy of ``t`` [B, ...] (same shape and values) stored with B innermost in memory at ``SMALL_BATCH`` or
     more environments, so that the compiled loops over a weight's entries run along B, the contiguous dimension,
-    and vectorise; below it, a contiguous copy (faster there: B = 16, 0.27 against 0.31 ms per compiled period)."""
+    and vectorise; below it, a contiguous copy (faster there: docs/performance.md)."""
     if t.shape[0] < SMALL_BATCH:
         return t.clone(memory_format=torch.contiguous_format)
     return t.movedim(0, -1).contiguous().movedim(-1, 0)
@@ -510,8 +496,7 @@ def stack_columns(columns: Sequence[Tensor]) -> Tensor:
     The approximators' inputs X and errors z are made so: an adaptive law that combined batch-last weights with a
     [B, n] input stored row by row compiled, at B = 4096, into scalar loops that read the input across its rows with
     a stride of n (inductor tiled the loop over the input's short dimension); stored like the weights, every loop of
-    the laws runs along B and vectorises (the period of the default MLP controller: 2.80 against 1.98 ms, session
-    16, docs/performance.md)."""
+    the laws runs along B and vectorises (docs/performance.md)."""
     if columns[0].shape[0] < SMALL_BATCH:
         return torch.stack(tuple(columns), -1)
     return torch.stack(tuple(columns), 0).movedim(0, -1)
@@ -536,8 +521,7 @@ def repeat(body: Callable[..., C], carry: C, n: int, *inputs: Any) -> C:
     """``carry = body(i, carry, *inputs)`` for i = 0, ..., n - 1; returns the last carry (a tuple of tensors, each
     keeping its shape and dtype through ``body``); ``inputs``: pytrees of tensors the body reads. Eager: a Python
     loop, ``i`` an int. Traced: one ``torch.while_loop``, ``i`` an int64 tensor [], so that the graph holds ``body``
-    once instead of n times (RK4's four derivative evaluations: the cold compile of a controller period at B = 1
-    falls from ~60 to ~38 s, session 14, docs/performance.md). A while_loop's inputs may not share storage (e.g. be
+    once instead of n times (RK4's four derivative evaluations: a shorter cold compile, docs/performance.md). A while_loop's inputs may not share storage (e.g. be
     columns of one tensor) nor its outputs alias them: the carry and ``inputs`` enter it as copies (any other tensor
     the body reads must not share storage with another), ``body`` must not return an input unchanged, and it reads
     its per-iteration constants with :func:`pick`."""
@@ -663,7 +647,7 @@ def polynomial_columns(polys: Polynomials, variables: tuple[Tensor, ...], wrt: i
 def _terms(name: str, wrt: int | None, start: int, stop: int) -> tuple[tuple[tuple[tuple[int, ...], float], ...], ...]:
     """Per output start..stop-1 of the polynomial set ``name``: its non-zero (exponents, coefficient) terms,
     differentiated in ``wrt``. Cached; ``torch.compile`` takes the result as a constant, so it does not guard each
-    of the table's entries (which made the compiled step's guard check cost ~0.2 ms)."""
+    of the table's entries (which made the compiled step's guard check costly)."""
     key = (name, wrt, start, stop)
     if key not in _TERMS:
         exps, coef = _POLYNOMIALS[name].differentiated(wrt)

@@ -470,22 +470,24 @@ def test_approximator_inputs_are_stored_like_the_weights(batch: int) -> None:
     inputs stored row by row made the compiled laws scalar loops that read them with a stride of n (B = 4096: 2.80
     against 1.98 ms per period: docs/performance.md, "Why the fast path is built as it is")."""
     from hsuav_torch._lowering import SMALL_BATCH
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
 
     assert SMALL_BATCH == 256
     cfg = ExperimentConfig()
     cfg.sim.batch_size, cfg.sim.log_dt = batch, 0.0
     cfg = as_experiment_config(cfg)
-    _, plant, ctrl, scenario, tr = build(cfg)
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 1)
+    plan = resolve(cfg)
+    _, plant, ctrl, scenario, tr = build(plan)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, 1)
     with torch.inference_mode():
-        tel = period.control(carry, table[0])["tel"]
+        tel = period.control(carry, period.inputs(carry, 0.0, table[0]))["tel"]
     for name in ("X2", "X3", "z2", "z3"):
-        n = tel[name].shape[1]
-        assert tel[name].shape == (batch, n)
-        assert tel[name].stride() == ((1, batch) if batch >= SMALL_BATCH else (n, 1)), name
+        n = getattr(tel, name).shape[1]
+        assert getattr(tel, name).shape == (batch, n)
+        assert getattr(tel, name).stride() == ((1, batch) if batch >= SMALL_BATCH else (n, 1)), name
     x = carry.s.vehicle  # no sensor faults: the controller measures the state itself
-    torch.testing.assert_close(tel["z3"], torch.stack((x.p, x.q, x.r), -1) - tel["x3d"], rtol=0, atol=0)
+    torch.testing.assert_close(tel.z3, torch.stack((x.p, x.q, x.r), -1) - tel.x3d, rtol=0, atol=0)
 
 
 def test_mlp_weights_are_stored_batch_last_for_large_batches() -> None:
@@ -525,6 +527,7 @@ def test_closed_form_3x3_solve_matches_lapack_and_zeroes_singular_systems() -> N
 
 def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -> None:
     """The whole controller step with every compile-time branch taken, against the eager step, float64."""
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build
     from hsuav_torch.sim.closed_loop import command_table, commands_from_row
 
@@ -535,7 +538,7 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
     for patched in (False, True):
         if patched:
             _take_traced_branches(monkeypatch)
-        vehicle, plant, ctrl, scenario, tr = build(cfg)
+        vehicle, plant, ctrl, scenario, tr = build(resolve(cfg))
         x0 = tr.x.expand(8, 12).contiguous() + 1e-3 * torch.randn(8, 12, dtype=torch.float64,
                                                                    generator=torch.Generator().manual_seed(2))
         u0 = tr.u.expand(8, 4).contiguous()
@@ -548,7 +551,7 @@ def test_controller_step_in_its_compiled_formulation_equals_eager(monkeypatch) -
                 x, u = plant.split(s)
                 state, uc, tel = ctrl.step(state, x, u, cmd)
                 s, outside = plant.advance(s, uc, cfg.sim.dt)
-        outs.append((s, uc, tel["N3"], state.weights["loop3"]["W"], state.weights["loop3"]["V"]))
+        outs.append((s, uc, tel.N3, state.weights["loop3"]["W"], state.weights["loop3"]["V"]))
     for eager, written in zip(*outs):
         torch.testing.assert_close(written, eager, rtol=1e-11, atol=1e-14)
 
@@ -571,12 +574,12 @@ def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced) -> None:
     x = tr.x.expand(B, 12) + 1e-2 * torch.randn(B, 12, dtype=torch.float64, generator=g)
     u = tr.u.expand(B, 4) + 0.2 * torch.randn(B, 4, dtype=torch.float64, generator=g)  # some beyond 20 deg
     s = plant.initial_state(x, u)
-    faults.update(0.0, s.actuators[:3])
-    assert faults.stuck.any() and not faults.stuck.all()
+    inputs = faults.inputs(0.0, s.actuators[:3])
+    assert inputs.stuck.any() and not inputs.stuck.all()
     uc = H.named(H.ControlInput, u + 0.05 * torch.randn(B, 4, dtype=torch.float64, generator=g))
     flat = lambda p: torch.cat((H.stacked(p.vehicle), H.stacked(p.actuators)), -1)  # noqa: E731
     f = lambda y: flat(plant.derivatives(PlantState(H.named(H.VehicleState, y[:, :12]),  # noqa: E731
-                                                    H.named(H.ActuatorState, y[:, 12:])), uc))
+                                                    H.named(H.ActuatorState, y[:, 12:])), uc, inputs))
     y, dt = flat(s), 0.002
     k1 = f(y)
     k2 = f(y + 0.5 * dt * k1)
@@ -585,7 +588,7 @@ def test_plant_rk4_over_named_state_equals_a_written_out_rk4(traced) -> None:
     expected = y + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
     advance = torch.compile(plant.advance, backend="eager", fullgraph=True) if traced else plant.advance
     with torch.no_grad():  # as a compiled period runs
-        stepped, outside = advance(s, uc, dt)
+        stepped, outside = advance(s, uc, dt, inputs)
     torch.testing.assert_close(flat(stepped), expected, rtol=1e-13, atol=1e-13)
     assert outside.any() and not outside.all()
     assert torch.equal(outside, vehicle.outside_fit_range(x, plant.actuators.output(H.stacked(s.actuators))))
@@ -635,15 +638,17 @@ def test_period_inputs_and_outputs_keep_one_layout(batch: int) -> None:
     make the second compiled period refuse to run), and it writes its next carry into the one it is given."""
     from torch.utils import _pytree as pytree
 
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
 
     cfg = ExperimentConfig()
     cfg.sim.batch_size, cfg.sim.log_dt = batch, 0.0
     cfg = as_experiment_config(cfg)
-    _, plant, ctrl, scenario, tr = build(cfg)
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, 2, outputs="state")
+    plan = resolve(cfg)
+    _, plant, ctrl, scenario, tr = build(plan)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, 2, outputs="state")
     with torch.inference_mode():
-        nxt, _ = period(carry, table[0])
+        nxt, _ = period(carry, period.inputs(carry, 0.0, table[0]))
     storages = {t.untyped_storage().data_ptr() for t in pytree.tree_leaves(carry)}
     assert len(storages) == len(pytree.tree_leaves(carry))
     for leaves in (carry.s, carry.u_prev, carry.controller[:-2], carry.metrics, carry.exits, period.u_trim, nxt.s,
@@ -659,20 +664,23 @@ def test_the_period_is_a_pure_function_of_its_carry(scenario: str) -> None:
     it be compiled from the outside, from the first period on, and differentiated or linearised as a map."""
     from torch.utils import _pytree as pytree
 
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, controller_period
 
     cfg = ExperimentConfig()
     cfg.sim.batch_size, cfg.scenario.name = 3, scenario
     cfg.uncertainty.ranges = {"aero": 0.2}
     cfg = as_experiment_config(cfg)
-    _, plant, ctrl, scen, tr = build(cfg)
-    period, carry, table = controller_period(cfg, plant, ctrl, scen, tr, 3)
+    plan = resolve(cfg)
+    _, plant, ctrl, scen, tr = build(plan)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, 3)
     with torch.inference_mode():
-        carry, _ = period(carry, table[0])  # past the first period: the filters hold a state
+        carry, _ = period(carry, period.inputs(carry, 0.0, table[0]))  # past the first period: the filters hold a state
         before = pytree.tree_map(torch.clone, carry)
         buffers = {k: v.clone() for k, v in ctrl.state_dict().items()}
-        first, out = period(carry, table[1])
-        second, _ = period(carry, table[1])
+        inputs = period.inputs(carry, cfg.controller.dt, table[1])
+        first, out = period(carry, inputs)
+        second, _ = period(carry, inputs)
     same = functools.partial(torch.testing.assert_close, rtol=0, atol=0, equal_nan=True)
     for a, b in zip(pytree.tree_leaves(carry), pytree.tree_leaves(before)):
         same(a, b)  # the carry given is left as it was
@@ -734,7 +742,7 @@ def test_auto_compiles_when_the_period_is_on_disk_or_the_eager_run_is_long() -> 
 @pytest.mark.parametrize("value, mode", [("auto", "auto"), (True, "always"), ("True", "always"), ("false", "never"),
                                          (False, "never"), ("never", "never")])
 def test_compile_mode_reads_bools_and_names(value, mode) -> None:
-    from hsuav_torch.experiment.config import compile_mode
+    from hsuav_torch.experiment.validation import compile_mode
 
     assert compile_mode(value) == mode
 
@@ -771,3 +779,5 @@ def test_guards_are_checked_unless_a_call_follows_the_last(tmp_path) -> None:
             run(carry, x.double())
         with pytest.raises(RuntimeError, match="does not fit this call"):
             run({"y": torch.zeros(8)[::2]}, x)
+
+

@@ -20,12 +20,12 @@ def _faults(**kw) -> Faults:
 
 def test_loss_of_effectiveness_and_bias_change_what_the_airframe_feels(trim_default) -> None:
     f = _faults(onset_time=0.0, effectiveness={"left": 0.5}, bias_deg={"rudder": 2.0}, envs=[1])
-    f.update(0.0, torch.zeros(3, 3, dtype=torch.float64))
+    inputs = f.inputs(0.0, torch.zeros(3, 3, dtype=torch.float64))
     vehicle = H.WingedCone(batch_size=3)
     plant, clean = ActuatedPlant(vehicle, faults=f), ActuatedPlant(vehicle)
     u = trim_default.u.repeat(3, 1)
     s = plant.initial_state(trim_default.x.repeat(3, 1), u)
-    ds, ds0 = (_flat(p.derivatives(s, H.named(H.ControlInput, u))) for p in (plant, clean))
+    ds, ds0 = (_flat(p.derivatives(s, H.named(H.ControlInput, u), inputs)) for p in (plant, clean))
     torch.testing.assert_close(ds[[0, 2]], ds0[[0, 2]], rtol=0, atol=0)  # other environments untouched
     dl, dr = (u[1, 0] + u[1, 1]).item(), (u[1, 0] - u[1, 1]).item()
     u_eff = torch.tensor([[0.5 * (0.5 * dl + dr), 0.5 * (0.5 * dl - dr), u[1, 2].item() + math.radians(2.0),
@@ -64,8 +64,7 @@ def test_sensor_errors_are_seeded_and_biased() -> None:
 
 
 def _measure_at(f: Faults, x: torch.Tensor, t: float) -> torch.Tensor:
-    f.update(t, torch.zeros(x.shape[0], 3, dtype=x.dtype))
-    return f.measure(x)
+    return f.measure(x, f.inputs(t, torch.zeros(x.shape[0], 3, dtype=x.dtype)).time)
 
 
 def test_sensor_noise_of_an_environment_does_not_depend_on_the_batch() -> None:

@@ -40,3 +40,39 @@ def test_the_check_resolves_relative_imports() -> None:
     source = "from ..experiment.config import ExperimentConfig\nimport omegaconf\nfrom . import plant\n"
     assert [n for _, n in _imports(source, "hsuav_torch.sim")] == [
         "hsuav_torch.experiment.config.ExperimentConfig", "omegaconf", "hsuav_torch.sim.plant"]
+
+
+def _module_of(name: str) -> str | None:
+    """The package module an imported name lives in (``a.b.c.Name`` -> ``a.b.c`` when a/b/c.py exists)."""
+    parts = name.split(".")
+    while parts:
+        path = PACKAGE.parent.joinpath(*parts)
+        if path.with_suffix(".py").exists() or (path / "__init__.py").exists():
+            return ".".join(parts)
+        parts.pop()
+    return None
+
+
+def test_no_import_circle_among_the_experiment_modules() -> None:
+    """The experiment layer's modules import one another as a tree (schema -> instantiate -> grid -> validation ->
+    plan -> simulation -> app), never in a circle, lazy imports inside functions included."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted((PACKAGE / "experiment").glob("*.py")):
+        name = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        package = name.rpartition(".")[0]
+        graph[name] = {m for _, n in _imports(path.read_text(), package)
+                       if (m := _module_of(n)) and m.startswith("hsuav_torch.experiment.") and m != name}
+    done: set[str] = set()
+
+    def visit(node: str, path: list[str]) -> None:
+        if node in path:
+            raise AssertionError("import circle: " + " -> ".join(path[path.index(node):] + [node]))
+        if node in done:
+            return
+        for nxt in sorted(graph.get(node, ())):
+            visit(nxt, path + [node])
+        done.add(node)
+
+    for node in graph:
+        visit(node, [])
+    assert "hsuav_torch.experiment.config" in graph and not graph["hsuav_torch.experiment.config"]

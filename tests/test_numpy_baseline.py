@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from hsuav_torch.experiment.config import ExperimentConfig
+from hsuav_torch.experiment.plan import resolve
 from hsuav_torch.experiment.simulation import build, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -18,7 +19,7 @@ def test_numpy_baseline_matches_the_package_to_1e_9() -> None:
     cfg = ExperimentConfig()
     cfg.sim.duration, cfg.sim.log_dt, cfg.seed = 2.5, 0.002, 3  # the alpha step comes at 2 s
     cfg.uncertainty.ranges = {"aero": 0.2, "mass": 0.1, "inertia": 0.1}
-    vehicle, _, ctrl, scenario, tr = build(cfg)
+    vehicle, _, ctrl, scenario, tr = build(resolve(cfg))
     k = {n: float(v[0]) for n, v in vehicle.multipliers.items()}
     ref = simulate(cfg)
     base = ClosedLoop(k, tr.x[0].numpy(), tr.u[0].numpy(), ctrl.approx["loop2"].V[0].numpy(),

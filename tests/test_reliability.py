@@ -174,27 +174,29 @@ def test_a_run_that_cannot_fit_is_refused_before_allocating(override: dict, key:
 
 def test_an_oversized_approximator_is_named() -> None:
     from hsuav_torch.experiment.budget import check_memory
+    from hsuav_torch.experiment.plan import resolve
 
     cfg = ExperimentConfig()
     cfg.sim.log_dt = 0.0
     cfg.approximator.loop2.kind, cfg.approximator.loop2.centres_per_dim = "rbf", 500
     with pytest.raises(H.ConfigError, match="largest part is approximator loop2") as err:
-        check_memory(cfg, available={"host": 8 * 2**30, "device": 8 * 2**30})
+        check_memory(resolve(cfg), available={"host": 8 * 2**30, "device": 8 * 2**30})
     assert err.value.key == "approximator.loop2.centres_per_dim" and err.value.value == 500
     cfg.approximator.loop2.centres_per_dim = 3
-    parts = check_memory(cfg, available={"host": 8 * 2**30, "device": 8 * 2**30})
+    parts = check_memory(resolve(cfg), available={"host": 8 * 2**30, "device": 8 * 2**30})
     assert parts["approximator loop2"][1] == 27 * 3 * 4 * 8  # W [27, 3] per environment, 4x for the temporaries
 
 
 def test_commands_of_a_long_run_are_streamed_and_checked(monkeypatch) -> None:
     """A run of 10^12 controller periods starts at once (nothing is tabulated up front); a command outside the flight
     envelope beyond the periods checked at start-up is refused when the run reaches it, with the key named."""
+    from hsuav_torch.experiment.plan import resolve
     from hsuav_torch.experiment.simulation import as_experiment_config, build, command_limits
     from hsuav_torch.sim.closed_loop import CommandStream
     from hsuav_torch.sim.scenarios import get_scenario
 
     cfg = as_experiment_config(ExperimentConfig())
-    _, _, _, scenario, tr = build(cfg)
+    _, _, _, scenario, tr = build(resolve(cfg))
     like = torch.zeros(1, dtype=torch.float64)
     stream = CommandStream(scenario, tr, cfg.controller.dt, 10**12, like, command_limits(cfg), cfg.scenario.params, chunk=64, check_periods=128)
     late = 10**12 - 1

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from hsuav_torch.experiment.config import ExperimentConfig, validate
+from hsuav_torch.experiment.config import ExperimentConfig
+from hsuav_torch.experiment.plan import resolve
+from hsuav_torch.experiment.validation import validate
 from hsuav_torch.errors import ConfigError, MissingDependencyError
 from hsuav_torch.experiment import app, tuning
 from hsuav_torch.experiment.objective import RunningBound, evaluate, per_environment
@@ -52,7 +54,7 @@ def test_running_bound_bounds_the_objective_and_reaches_it() -> None:
     # bound never exceeds the final J, per environment and for the batch, and equals it at the end of the run.
     cfg = _cfg(effort_weight=0.01)
     cfg.uncertainty.overrides = {"1": {"Cm_basic": 100.0}}
-    bound, seen = RunningBound(cfg, [slice(None), slice(0, 1)]), []
+    bound, seen = RunningBound(resolve(cfg), [slice(None), slice(0, 1)]), []
 
     def on_sample(t, signals):
         bound.update(t, signals)

@@ -14,6 +14,7 @@ import hsuav_torch as H
 from conftest import ROOT, examples_env
 from hsuav_torch.experiment.config import ExperimentConfig
 from hsuav_torch.errors import ConfigError
+from hsuav_torch.experiment.plan import resolve
 from hsuav_torch.experiment.simulation import as_experiment_config, build
 
 TARGET = "linear_in_features.LinearInFeatures"
@@ -31,7 +32,7 @@ def _cfg(**loop3: object) -> ExperimentConfig:
 
 def test_user_approximator_by_target_adapts_in_the_loop(on_path: None) -> None:
     cfg = as_experiment_config(_cfg(_target_=TARGET, gamma_w=4.0, params={"bias": False}))
-    _, _, ctrl, _, _ = build(cfg)
+    _, _, ctrl, _, _ = build(resolve(cfg))
     net = ctrl.approx["loop3"]
     assert type(net).__name__ == "LinearInFeatures" and type(net).__module__ == "linear_in_features"
     assert net.bias is False and net.W.shape == (2, 3, 3) and torch.all(net.gamma_w == 4.0)  # config keys reach it
@@ -73,7 +74,7 @@ def test_a_constructor_error_names_the_loop_key(on_path: None, monkeypatch) -> N
 
     monkeypatch.setattr(linear_in_features.LinearInFeatures, "__init__", reject)
     with pytest.raises(ConfigError) as err:
-        build(cfg)
+        build(resolve(cfg))
     assert err.value.key == "approximator.loop3.bias"
 
 
@@ -81,5 +82,5 @@ def test_a_constructor_error_on_a_params_key_names_it_under_params() -> None:
     """A bad value set under approximator.<loop>.params is reported with that key, where the user set it."""
     cfg = _cfg(kind="mlp", params={"init_gain": -1.0})
     with pytest.raises(ConfigError) as err:
-        build(as_experiment_config(cfg))
+        build(resolve(cfg))
     assert err.value.key == "approximator.loop3.params.init_gain"

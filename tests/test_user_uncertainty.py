@@ -16,6 +16,7 @@ import hsuav_torch as H
 from conftest import ROOT, examples_env
 from hsuav_torch.errors import ConfigError
 from hsuav_torch.experiment.config import ExperimentConfig
+from hsuav_torch.experiment.plan import resolve
 from hsuav_torch.experiment.simulation import as_experiment_config, build
 
 TARGET = "correlated_moments.CorrelatedMoments"
@@ -32,7 +33,7 @@ def _cfg(target: str = TARGET, **params: object) -> ExperimentConfig:
 def test_user_family_draws_the_vehicles(on_path: None) -> None:
     """The run's vehicles have the family's multipliers: Cm_control by the documented formula from the package's
     own draws of the same seed and environments, every other multiplier unchanged; the correlation shows."""
-    vehicle, *_ = build(as_experiment_config(_cfg(rho=0.8)))
+    vehicle, *_ = build(resolve(_cfg(rho=0.8)))
     plain = H.WingedCone("light", 64, H.UncertaintySpec(MODERATE), seed=0)
     xb = (plain.multipliers["Cm_basic"] - 1) / 0.2
     xc = (plain.multipliers["Cm_control"] - 1) / 0.2
@@ -75,5 +76,5 @@ class Broken(H.UncertaintySpec):
 ])
 def test_a_bad_user_family_names_its_key(on_path: None, target, params, key, words) -> None:
     with pytest.raises(ConfigError) as err:
-        build(as_experiment_config(_cfg(target, **params)))
+        build(resolve(_cfg(target, **params)))
     assert err.value.key == key and words in str(err.value)

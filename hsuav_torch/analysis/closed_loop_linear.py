@@ -65,6 +65,7 @@ from ..control.dsc import LOOP_OUTPUTS, ControllerState, DynamicSurfaceControlle
 from ..errors import ArgumentError, ConfigError, LinearizationError, TrimError
 from ..experiment.config import ExperimentConfig
 from ..experiment.instantiate import build_scenario
+from ..experiment.plan import resolve
 from ..experiment.simulation import as_experiment_config, build, controller_period
 from ..sim.closed_loop import commands_from_row
 from ..sim.faults import FaultSpec
@@ -290,8 +291,10 @@ def _linear_config(cfg: ExperimentConfig | Any) -> ExperimentConfig:
 
 
 def _build(cfg: ExperimentConfig):
+    """(plan, :func:`~hsuav_torch.experiment.simulation.build` of it) of a validated config."""
     try:
-        return build(cfg)
+        plan = resolve(cfg)
+        return plan, build(plan)
     except TrimError as err:
         raise TrimError(
             f"linearize_closed_loop: cannot trim the nominal vehicle at scenario.mach={cfg.scenario.mach:g}, "
@@ -366,7 +369,7 @@ def linearize_closed_loop(cfg: ExperimentConfig | Any = None, *, weights: str | 
     ConfigError : an invalid config, uncertainty or faults, or bad ``weights``.
     """
     cfg = _linear_config(cfg if cfg is not None else ExperimentConfig())
-    vehicle, plant, ctrl, scenario, tr = _build(cfg)
+    _, (vehicle, plant, ctrl, scenario, tr) = _build(cfg)
     dtc, dt = cfg.controller.dt, cfg.sim.dt
     n_sub = round(dtc / dt)
     B = vehicle.batch_size
@@ -613,12 +616,12 @@ def adapted_approximators(cfg: ExperimentConfig | Any, duration_s: float) -> dic
     if not _checks.is_real(duration_s, lambda v: v >= 0):
         raise ArgumentError("duration_s", repr(duration_s), "a duration >= 0 s")
     cfg = _linear_config(cfg if cfg is not None else ExperimentConfig())
-    vehicle, plant, ctrl, scenario, tr = _build(cfg)
+    plan, (vehicle, plant, ctrl, scenario, tr) = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1, outputs="state")
+    period, carry, table = controller_period(plan, plant, ctrl, tr, n + 1, outputs="state")
     with torch.no_grad():
         for k in range(n):
-            carry, _ = period(carry, table[k])
+            carry, _ = period(carry, period.inputs(carry, k * cfg.controller.dt, table[k]))
     ctrl.load_weights(carry.controller)
     return {k: copy.deepcopy(a) for k, a in ctrl.approx.items()}
 
@@ -655,9 +658,9 @@ def step_response_check(cfg: ExperimentConfig | Any, model: ClosedLoopLinear, co
     cfg = _linear_config(cfg if cfg is not None else ExperimentConfig())
     for loop in ("loop1", "loop2", "loop3"):
         getattr(cfg.approximator, loop).adapt = False
-    vehicle, plant, ctrl, scenario, tr = _build(cfg)
+    plan, (vehicle, plant, ctrl, scenario, tr) = _build(cfg)
     n = round(duration_s / cfg.controller.dt)
-    period, carry, _ = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
+    period, carry, _ = controller_period(plan, plant, ctrl, tr, n + 1)
     names = period.names
     row = torch.tensor(_trim_row(names, tr), dtype=torch.float64)
     row[names.index(command)] += step
@@ -665,8 +668,8 @@ def step_response_check(cfg: ExperimentConfig | Any, model: ClosedLoopLinear, co
     c0 = dict(zip(_COMMAND_NAMES, (float(v) for v in tr.u[0].double())))
     nl = []
     with torch.no_grad():
-        for _ in range(n):
-            carry, out = period(carry, row)
+        for k in range(n):
+            carry, out = period(carry, period.inputs(carry, k * cfg.controller.dt, row))
             x, u_cmd = out["x"], out["u_cmd"]
             now = {**{nm: float(getattr(x, nm)[0]) - x0[nm] for nm in STATE_NAMES},
                    **{nm: float(c[0]) - c0[nm] for nm, c in zip(_COMMAND_NAMES, u_cmd)}}

@@ -52,7 +52,7 @@ from .. import _checks
 from ..approximators import APPROXIMATOR_PARAMETERS
 from ..control.dsc import CONTROLLER_PARAMETERS, LOOP_OUTPUTS
 from ..errors import ArgumentError, ConfigError
-from ..experiment.config import batch_size
+from ..experiment.plan import RunPlan, resolve
 from ..experiment.grid import point_config
 from ..experiment.objective import per_environment
 from ..experiment.simulation import as_experiment_config, build, controller_period, simulate
@@ -120,8 +120,8 @@ class GradientResult:
 
 
 # --- the rollout ----------------------------------------------------------------------------------------------------
-def _config(cfg, horizon_s: float | None):
-    """The config of a differentiable rollout: float64, eager, no logging, no approximation diagnostics (the lumped
+def _config(cfg, horizon_s: float | None) -> RunPlan:
+    """The plan of a differentiable rollout: float64, eager, no logging, no approximation diagnostics (the lumped
     uncertainty is an observer: not part of the cost, and one more plant evaluation per period on the graph)."""
     cfg = copy.deepcopy(as_experiment_config(cfg))
     cfg.sim.dtype, cfg.sim.compile, cfg.sim.log_dt = "float64", False, 0.0
@@ -131,7 +131,7 @@ def _config(cfg, horizon_s: float | None):
     if not _checks.is_real(duration, lambda v: v > 0):
         raise ArgumentError("horizon_s", repr(horizon_s), "a positive number of seconds")
     cfg.sim.duration = float(duration)
-    return as_experiment_config(cfg)
+    return resolve(cfg)
 
 
 def _target(ctrl, key: str) -> tuple[Any, str]:
@@ -209,29 +209,28 @@ def _metrics_from_sums(terms: Sequence[Tensor], channels: Sequence[str], count: 
     return out
 
 
-def _rollout(cfg, leaves: Mapping[str, Tensor], channels: Sequence[str], window: int | None, on_window: Callable | None,
+def _rollout(plan: RunPlan, leaves: Mapping[str, Tensor], channels: Sequence[str], window: int | None, on_window: Callable | None,
              on_period: Callable | None):
     """One pass over the horizon (autograd as the caller's grad mode). Calls ``on_window(sums)`` at the end of every
     window of ``window`` periods (and at the end), then cuts the graph there (detaches the carry); returns (sums,
     period, final carry)."""
 
-    vehicle, plant, ctrl, scenario, tr = build(cfg)
-    B = batch_size(cfg)
+    vehicle, plant, ctrl, scenario, tr = build(plan)
+    B = plan.batch_size
     for key, leaf in leaves.items():
         owner, name = _target(ctrl, key)
         owner._buffers[name].copy_(leaf.expand(B))  # in place: the parameter buffers then carry the leaf's graph
-    dtc = cfg.controller.dt
-    n = round(cfg.sim.duration / dtc)
+    dtc, n = plan.controller.dt, plan.n_periods
     # After the copies: the initial state discretises the filters from the buffers as they now are.
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n + 1)
-    sums = _Sums(channels)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, n + 1)
+    sums, inputs = _Sums(channels), None
     for k in range(n + 1):  # as simulate's loop (hsuav_torch/experiment/simulation.py), without logging
         t = k * dtc
-        carry = period.prepare(carry, t)
+        inputs = period.inputs(carry, t, table[k], inputs)
         last = k == n
         live = ~carry.metrics["diverged"]
         u_prev = carry.u_prev
-        carry, out = (period.finish if last else period)(carry, table[k])
+        carry, out = (period.finish if last else period)(carry, inputs)
         sums.add(out, u_prev, period.u_trim, live, dtc)
         if on_period is not None:
             on_period(k, out, carry)
@@ -274,11 +273,11 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     """
 
     start = time.perf_counter()
-    cfg = _config(cfg, horizon_s)
-    B = batch_size(cfg)
-    objective, channels = cfg.objective, tuple(cfg.objective.channels)
+    plan = _config(cfg, horizon_s)
+    B = plan.batch_size
+    objective, channels = plan.objective, tuple(plan.objective.channels)
     leaves = _leaves(params, B)
-    n = round(cfg.sim.duration / cfg.controller.dt)
+    n = plan.n_periods
     if window is not None and not _checks.is_integer(window, 1):
         raise ArgumentError("window", repr(window), "an integer >= 1 (controller periods), or None")
     if grad and window is None and (n + 1) * graph_bytes_per_period(B) > max_graph_gb * 1e9:
@@ -295,11 +294,11 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     if not grad or window is not None:
         with torch.no_grad():
             t0 = time.perf_counter()
-            sums, period, carry = _rollout(cfg, leaves, channels, None, None, on_period if not grad else None)
+            sums, period, carry = _rollout(plan, leaves, channels, None, None, on_period if not grad else None)
             _, per_env = finish(sums.terms(), sums, carry)
             if not grad:
                 return GradientResult(float(per_env.mean()), {}, values, per_env,
-                                      period.metrics.per_env(carry.metrics), n, cfg.sim.duration, None,
+                                      period.metrics.per_env(carry.metrics), n, plan.duration, None,
                                       time.perf_counter() - t0, 0.0, time.perf_counter() - start)
         # d cost / d sums at the final sums: what each window's sums are backpropagated with.
         finals = [t.detach().clone().requires_grad_(True) for t in sums.terms()]
@@ -317,12 +316,12 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
 
         t0 = time.perf_counter()
         with torch.enable_grad():
-            _rollout(cfg, leaves, channels, window, on_window, on_period)
+            _rollout(plan, leaves, channels, window, on_window, on_period)
         forward_s = time.perf_counter() - t0 - backward_s
     else:
         t0 = time.perf_counter()
         with torch.enable_grad():
-            sums, period, carry = _rollout(cfg, leaves, channels, None, None, on_period)
+            sums, period, carry = _rollout(plan, leaves, channels, None, None, on_period)
             _, per_env = finish(sums.terms(), sums, carry)
             cost = per_env.mean()
             forward_s = time.perf_counter() - t0
@@ -334,7 +333,7 @@ def closed_loop_gradient(cfg, params: Mapping[str, float | Tensor], horizon_s: f
     grads = {k: torch.where(torch.isfinite(g), g, torch.full_like(g, math.nan)) for k, g in grads.items()}
     per_env = per_env.detach()
     return GradientResult(float(per_env.mean()), grads, values, per_env,
-                          _detach(period.metrics.per_env(carry.metrics)), n, cfg.sim.duration, window, forward_s,
+                          _detach(period.metrics.per_env(carry.metrics)), n, plan.duration, window, forward_s,
                           backward_s, time.perf_counter() - start)
 
 

@@ -34,7 +34,7 @@ from ..vehicle.state import ControlInput, VehicleState, named
 from ..vehicle.trim import TrimResult
 from .filters import FirstOrderFilter, SecondOrderPrefilter
 
-__all__ = ["DynamicSurfaceController", "ControllerState", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES",
+__all__ = ["DynamicSurfaceController", "ControllerState", "ControllerTelemetry", "ControllerParams", "LoopSettings", "LoopOptions", "FEATURES",
            "CONTROLLER_PARAMETERS", "LOOP_OUTPUTS", "b1_rows", "b1_inverse_rows", "matvec", "transpose", "solve3",
            "throttle_for_thrust_coefficient"]
 
@@ -202,6 +202,46 @@ class ControllerState(NamedTuple):
     weights: dict[str, dict[str, Tensor]]
 
 
+class ControllerTelemetry(NamedTuple):
+    """What one controller period reports, each [B, n] (angles rad, rates rad/s): the loop's signals, the terms of its
+    nominal model and the approximators' inputs and outputs. Step 1's entries are None in attitude mode.
+
+    x2d, x2d_dot : step 2's reference [alpha, beta, mu] and its rate.  z2 : step 2's error.
+    x3d : step 3's reference [p, q, r].  z3 : step 3's error.
+    N2, r2, N3, v3 : the approximators' outputs and robust terms of steps 2 and 3.
+    saturated : bool [B], a surface command beyond the position limit.
+    b2 : [B, 3, 3], the nominal control effectiveness (rows p, q, r; columns delta_e, delta_a, delta_r).
+    f2_nom, f3_nom : the nominal model's f2 = x2_dot - b1 x3 and f3 = x3_dot at the measurement.
+    du : [B, 3] rad, the surface increments over the measured deflections.  X2, X3 : the approximators' scaled inputs.
+    ref1, ref1_dot, z1 : step 1's prefiltered reference [gamma, chi], its rate and the error.  N1, r1, X1 : its
+        approximator's output, robust term and inputs.  x2_bar : step 2's reference before its filter.
+    """
+
+    x2d: Tensor
+    x2d_dot: Tensor
+    z2: Tensor
+    x3d: Tensor
+    z3: Tensor
+    N2: Tensor
+    r2: Tensor
+    N3: Tensor
+    v3: Tensor
+    saturated: Tensor
+    b2: Tensor
+    f2_nom: Tensor
+    f3_nom: Tensor
+    du: Tensor
+    X2: Tensor
+    X3: Tensor
+    ref1: Tensor | None = None
+    ref1_dot: Tensor | None = None
+    z1: Tensor | None = None
+    N1: Tensor | None = None
+    r1: Tensor | None = None
+    X1: Tensor | None = None
+    x2_bar: Tensor | None = None
+
+
 class DynamicSurfaceController(nn.Module):
     """The paper's controller for a batch of B environments.
 
@@ -323,7 +363,7 @@ class DynamicSurfaceController(nn.Module):
         return alpha, mu_d
 
     def step(self, state: ControllerState, x: Tensor | VehicleState, u0: Tensor | ControlInput,
-             cmd: dict[str, Tensor]) -> tuple[ControllerState, ControlInput, dict[str, Tensor]]:
+             cmd: dict[str, Tensor]) -> tuple[ControllerState, ControlInput, ControllerTelemetry]:
         """One controller period of ``cfg.dt``, a pure function of its arguments (and of the parameters).
 
         Parameters
@@ -338,10 +378,7 @@ class DynamicSurfaceController(nn.Module):
         -------
         state : ControllerState at the end of the period (filters, references, integral and weights advanced).
         u_cmd : ControlInput, actuator commands [de, da, dr (rad), phi], each [B].
-        telemetry : dict of Tensor, the loop's signals (references, z1, z2, z3 [B, n], approximator outputs, b2
-            [B, 3, 3], the nominal model's f2 = x2_dot - b1 x3 and f3 = x3_dot at (x, u0) (``f2_nom``, ``f3_nom``
-            [B, 3]), the surface increments ``du`` [B, 3] (rad) over u0, the approximators' scaled inputs ``X<i>``
-            [B, n_in], ...).
+        telemetry : ControllerTelemetry, the loop's signals.
         """
         model, dt, weights = self.model, self.cfg.dt, dict(state.weights)
         xc, uc = named(VehicleState, x), named(ControlInput, u0)
@@ -350,7 +387,7 @@ class DynamicSurfaceController(nn.Module):
         b1 = b1_rows(xc.alpha, xc.beta)
         u_bar = state.delta_bar
         ctx = {**self.ctx, "x": xc, "u0": uc, "z1": (torch.zeros_like(xc.h),) * 2}
-        tel: dict[str, Tensor] = {}
+        tel: dict[str, Tensor] = {}  # step 1's entries of the telemetry
         alpha_d, mu_d, x2d_next = state.alpha_d, state.mu_d, ()
         if self.flight_path:
             ref1, ref1_dot = state.ref, state.ref_rate
@@ -411,25 +448,32 @@ class DynamicSurfaceController(nn.Module):
         nxt = ControllerState(ref=ref, ref_rate=ref_rate, x2d=x2d_next, x3d=self.filter3.step(x3d, x3_bar),
                               delta_bar=self.delta_bar.step(state.delta_bar, uc), alpha_d=alpha_d, mu_d=mu_d,
                               v_int=state.v_int + zv * dt, started=torch.ones_like(state.started), weights=weights)
-        tel.update(x2d=torch.stack(x2d, -1), x2d_dot=torch.stack(x2d_dot, -1), z2=z2_t, x3d=torch.stack(x3d, -1),
-                   z3=z3_t, N2=n2, r2=r2, N3=n3, v3=v3, saturated=sat, b2=stack_rows(b2), f2_nom=torch.stack(f2, -1),
-                   f3_nom=torch.stack((dx.p, dx.q, dx.r), -1), du=torch.stack(du, -1), X2=X2, X3=X3)
-        return nxt, u_cmd, tel
+        return nxt, u_cmd, ControllerTelemetry(
+            x2d=torch.stack(x2d, -1), x2d_dot=torch.stack(x2d_dot, -1), z2=z2_t, x3d=torch.stack(x3d, -1), z3=z3_t,
+            N2=n2, r2=r2, N3=n3, v3=v3, saturated=sat, b2=stack_rows(b2), f2_nom=torch.stack(f2, -1),
+            f3_nom=torch.stack((dx.p, dx.q, dx.r), -1), du=torch.stack(du, -1), X2=X2, X3=X3, **tel)
 
     def _saturated(self, surfaces: Sequence[Tensor]) -> Tensor:
         """Bool [B]: any physical surface command beyond the position limit (commands as columns [B])."""
         left, right, rudder = surfaces_beyond(surfaces, self.max_deflection).unbind(-1)
         return left | right | rudder
 
-    def lyapunov(self, tel: dict[str, Tensor], state: ControllerState) -> Tensor:
+    def lyapunov(self, tel: ControllerTelemetry, state: ControllerState) -> Tensor:
         """Composite Lyapunov value [B]: 1/2 (|z1|^2 + |z2|^2 + |z3|^2) + sum 1/2 tr(W^T Gamma^-1 W), from a period's
         telemetry and the weights of ``state``."""
-        v = 0.5 * (tel["z2"].pow(2).sum(-1) + tel["z3"].pow(2).sum(-1))
-        if "z1" in tel:
-            v = v + 0.5 * tel["z1"].pow(2).sum(-1)
+        v = 0.5 * (tel.z2.pow(2).sum(-1) + tel.z3.pow(2).sum(-1))
+        if tel.z1 is not None:
+            v = v + 0.5 * tel.z1.pow(2).sum(-1)
         for loop, a in self.approx.items():
             v = v + a.lyapunov_weights(state.weights[loop])
         return v
+
+    @staticmethod
+    def attitude_drift(x: VehicleState, dx: VehicleState) -> Tensor:
+        """f2 = [alpha, beta, mu]_dot - b1 [p, q, r] [B, 3] (rad/s) of the state derivative ``dx`` at the state ``x``:
+        what step 2's error dynamics see besides the rates (the controller's ``f2_nom`` for the nominal model)."""
+        rates = matvec(b1_rows(x.alpha, x.beta), (x.p, x.q, x.r))
+        return torch.stack([d - bx for d, bx in zip((dx.alpha, dx.beta, dx.mu), rates)], -1)
 
     def load_weights(self, state: ControllerState) -> None:
         """Copy the weights of ``state`` into the approximators' buffers (a run's weights, for ``state_dict`` and

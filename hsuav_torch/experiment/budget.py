@@ -6,15 +6,14 @@ instead of failing after a minute with an allocator error (or swapping the machi
 
 from __future__ import annotations
 
-import math
 import os
 
 import torch
 
-from .config import ExperimentConfig, batch_size, run_duration
 from ..control.dsc import LOOP_OUTPUTS
 from .instantiate import approximator_arguments
 from ..errors import ConfigError
+from .plan import RunPlan
 
 __all__ = ["memory_estimate", "available_memory", "check_memory"]
 
@@ -30,27 +29,26 @@ _LOGGED_NUMBERS_PER_ENV = 64
 _SIZE_KEYS = {"rbf": "centres_per_dim", "rbf_full": "centres_per_dim", "mlp": "hidden"}
 
 
-def memory_estimate(cfg: ExperimentConfig) -> dict[str, tuple[str, int]]:
-    """Bytes a validated run will hold at its peak, per part: {part: (config key that scales it, bytes)}.
+def memory_estimate(plan: RunPlan) -> dict[str, tuple[str, int]]:
+    """Bytes the run of ``plan`` will hold at its peak, per part: {part: (config key that scales it, bytes)}.
 
     Parts: ``state`` (per-environment plant and controller state, ``sim.batch_size`` times the grid's points), one
     entry per loop's
     approximator (its adapted state and temporaries, ``approximator.<loop>.<size key>``) and ``trajectory``
     (the logged signals, ``sim.log_dt``; none when it is 0)."""
-    item = torch.finfo(getattr(torch, cfg.sim.dtype)).bits // 8
-    B = batch_size(cfg)  # every grid point's environments
+    item = torch.finfo(plan.dtype).bits // 8
+    B = plan.batch_size  # every grid point's environments
     parts = {"state": ("sim.batch_size", B * _STATE_NUMBERS_PER_ENV * item)}
     approx_env0 = 0
     for loop, n_out in LOOP_OUTPUTS.items():
-        loop_cfg = getattr(cfg.approximator, loop)
-        cls, kw = approximator_arguments(loop_cfg, cfg.seed)
+        loop_cfg = plan.loops[loop]
+        cls, kw = approximator_arguments(loop_cfg, plan.seed)
         n = cls.state_elements(len(loop_cfg.inputs), n_out, **kw)
         approx_env0 += n
         key = f"approximator.{loop}.{_SIZE_KEYS.get(loop_cfg.kind, 'kind')}"
         parts[f"approximator {loop}"] = (key, B * n * _APPROXIMATOR_WORK_FACTOR * item)
-    if cfg.sim.log_dt > 0:
-        duration = run_duration(cfg)
-        samples = math.floor(duration / cfg.sim.log_dt + 1e-9) + 1
+    if plan.log_every:
+        samples = plan.n_periods // plan.log_every + 1
         # every signal of every environment, the adapted tensors of environment 0, and the time stamp
         parts["trajectory"] = ("sim.log_dt", samples * ((B * _LOGGED_NUMBERS_PER_ENV + approx_env0) * item + 8))
     return parts
@@ -74,30 +72,29 @@ def available_memory(device: str) -> int | None:
         return None
 
 
-def check_memory(cfg: ExperimentConfig, available: dict[str, int | None] | None = None) -> dict[str, tuple[str, int]]:
+def check_memory(plan: RunPlan, available: dict[str, int | None] | None = None) -> dict[str, tuple[str, int]]:
     """Raise :class:`ConfigError` when the run cannot fit: names the key of the largest part, with the estimate.
 
     ``available`` maps "host" and "device" to bytes (default: measured); the trajectory is kept in host
     memory, the rest on ``sim.device``. Returns :func:`memory_estimate`."""
-    parts = memory_estimate(cfg)
+    parts = memory_estimate(plan)
+    device = plan.device
     if available is None:
         host = available_memory("cpu")
-        available = {"host": host, "device": host if cfg.sim.device == "cpu" else available_memory(cfg.sim.device)}
+        available = {"host": host, "device": host if device == "cpu" else available_memory(device)}
     on_device = {p: v for p, v in parts.items() if p != "trajectory"}
-    pools = [("device", on_device)] if cfg.sim.device != "cpu" else []
-    pools.append(("host", parts if cfg.sim.device == "cpu" else {p: v for p, v in parts.items() if p == "trajectory"}))
+    pools = [("device", on_device)] if device != "cpu" else []
+    pools.append(("host", parts if device == "cpu" else {p: v for p, v in parts.items() if p == "trajectory"}))
     for pool, members in pools:
         free, need = available.get(pool), sum(b for _, b in members.values())
         if free is None or not members or need <= free:
             continue
         part, (key, largest) = max(members.items(), key=lambda kv: kv[1][1])
         detail = ", ".join(f"{p} {_gib(b)}" for p, (_, b) in members.items() if b >= 0.01 * need)
-        value = {"sim.batch_size": cfg.sim.batch_size, "sim.log_dt": cfg.sim.log_dt}.get(key)
+        value = {"sim.batch_size": plan.point_size, "sim.log_dt": plan.log_dt}.get(key)
         if value is None:
-            node = cfg.approximator
-            for k in key.split(".")[1:]:
-                node = getattr(node, k)
-            value = node
+            _, loop, name = key.split(".")
+            value = getattr(plan.loops[loop], name)
         hint = {"sim.log_dt": "a larger sim.log_dt, sim.log_dt=0 (metrics only), a shorter sim.duration or a smaller "
                               "sim.batch_size",
                 "sim.batch_size": "a smaller sim.batch_size or fewer grid points (or several runs with other seeds)"}.get(

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import asdict
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import torch
 from hydra.errors import InstantiationException
@@ -36,9 +36,7 @@ from ..control.dsc import LOOP_OUTPUTS
 from ..errors import ConfigError, HsuavError
 from ..sim.scenarios import SCENARIOS, Scenario, get_scenario
 from ..vehicle.uncertainty import UncertaintySpec
-
-if TYPE_CHECKING:  # the schema imports this module (its validation builds no approximator, it checks their classes)
-    from .config import LoopApproximatorConfig, ScenarioConfig, UncertaintyConfig
+from .config import LoopApproximatorConfig, ScenarioConfig, UncertaintyConfig
 
 __all__ = ["approximator_class", "approximator_arguments", "keyword_parameters", "build_approximators",
            "build_scenario", "build_uncertainty"]

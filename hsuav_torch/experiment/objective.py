@@ -31,7 +31,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .config import ExperimentConfig, ObjectiveConfig, run_duration
+from .config import ObjectiveConfig
+from .plan import RunPlan
 from ..vehicle.state import STATE_NAMES
 
 __all__ = ["per_environment", "feasible_mask", "evaluate", "RunningBound"]
@@ -86,7 +87,7 @@ class RunningBound:
 
     Parameters
     ----------
-    cfg : the run's config (``objective``, ``controller.dt``, the duration); ``sim.log_dt`` must equal
+    plan : the run's plan (``objective``, ``controller.dt``, the duration); ``sim.log_dt`` must equal
         ``controller.dt`` (checked by the config's validation when ``objective.prune`` is set).
     groups : the batch positions whose J to bound, e.g. ``[slice(0, B)]``, or one slice per grid point.
 
@@ -94,10 +95,9 @@ class RunningBound:
     :func:`~hsuav_torch.experiment.simulation.simulate`); :meth:`bounds` gives the bound of every group.
     """
 
-    def __init__(self, cfg: ExperimentConfig, groups: list[slice]) -> None:
-        duration = run_duration(cfg)
-        self.n_periods = round(duration / cfg.controller.dt) + 1  # the metrics' count of a full run
-        self.cfg, self.dtc, self.groups = cfg.objective, cfg.controller.dt, groups
+    def __init__(self, plan: RunPlan, groups: list[slice]) -> None:
+        self.n_periods = plan.n_periods + 1  # the metrics' count of a full run
+        self.cfg, self.dtc, self.groups = plan.objective, plan.controller.dt, groups
         self.samples = 0
         self.t = 0.0
         self._x_prev: Tensor | None = None

@@ -5,21 +5,19 @@ and interruption."""
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import math
 import threading
 import time
-import typing
+import warnings
 from typing import Any, Iterator, Sequence
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch import Tensor
 
 from .._lowering import SMALL_BATCH, PrecompiledStep
-from ..control.dsc import DynamicSurfaceController
-from ..errors import ConfigError
+from ..control.dsc import ControllerParams, DynamicSurfaceController
 from ..sim.closed_loop import ControllerPeriod, own
 from ..sim.faults import Faults
 from ..sim.feasibility import Feasibility, screen
@@ -30,115 +28,71 @@ from ..sim.scenarios import check_commands
 from ..vehicle import WingedCone, trim
 from ..vehicle.state import STATE_NAMES, stacked
 from .budget import check_memory
-from .config import ExperimentConfig, batch_size, compile_mode, env_ids, run_duration, uncertainty_spec, validate
-from .grid import ParameterGrid, parameter_grid
-from .instantiate import build_approximators, build_scenario
+from .config import ExperimentConfig
+from .grid import ParameterGrid
+from .instantiate import build_approximators
+from .plan import RunPlan, as_experiment_config, resolve
 
 __all__ = ["simulate", "intra_op_threads", "as_experiment_config", "build", "command_limits", "controller_period"]
 
 log = logging.getLogger(__name__)
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
-def _unknown_key(node: Any, schema: type, prefix: str = "") -> str | None:
-    """The first key of ``node`` (a mapping) that the dataclass ``schema`` does not declare, or None.
-
-    OmegaConf merges a key added with Hydra's ``+`` into a structured config and ``to_object`` then drops
-    it, so ``+sim.durration=5`` would pass unnoticed; dict-typed fields (``scenario.params``, ...) are
-    free-form and checked by their owners."""
-    hints = typing.get_type_hints(schema)
-    for key in node:
-        if key not in hints:
-            return f"{prefix}{key}"
-        sub = node[key]
-        if dataclasses.is_dataclass(hints[key]) and hasattr(sub, "keys"):
-            found = _unknown_key(sub, hints[key], f"{prefix}{key}.")
-            if found:
-                return found
-    return None
-
-
-def as_experiment_config(cfg: ExperimentConfig | DictConfig | dict) -> ExperimentConfig:
-    """A validated :class:`ExperimentConfig` from a dataclass, an OmegaConf object or a dict."""
-    if not isinstance(cfg, ExperimentConfig):
-        unknown = _unknown_key(cfg, ExperimentConfig) if hasattr(cfg, "keys") else None
-        if unknown:
-            raise ConfigError(unknown, OmegaConf.select(OmegaConf.create(cfg) if isinstance(cfg, dict) else cfg, unknown),
-                              "a key of the schema (hsuav_torch.experiment.config.ExperimentConfig): no such key")
-        try:
-            merged = OmegaConf.merge(OmegaConf.structured(ExperimentConfig), cfg)
-        except Exception as err:  # omegaconf's ValidationError / ConfigKeyError name the key
-            raise ConfigError(getattr(err, "full_key", "config"), getattr(err, "object_type_str", "?"),
-                              str(err).splitlines()[0]) from err
-        cfg = OmegaConf.to_object(merged)
-    validate(cfg)
-    return cfg
-
-
-def build(cfg: ExperimentConfig):
-    """Plant, actuated plant, controller, scenario and nominal trim of a validated config.
+def build(plan: RunPlan):
+    """Plant, actuated plant, controller, scenario and nominal trim of a run's plan.
 
     With a grid (:mod:`~hsuav_torch.experiment.grid`) the batch holds every point's ``sim.batch_size`` environments, point
     after point, the same environments (uncertainty draws, faults, sensor noise) in each, and the controller gets
     the points' values as per-environment parameters."""
-    dtype = DTYPES[cfg.sim.dtype]
-    grid = parameter_grid(cfg)
-    B = batch_size(cfg)
-    ids = list(env_ids(cfg)) if cfg.sim.env_ids or grid is not None else None  # None: 0 .. B - 1
-    seed = cfg.seed if grid is None else grid.seeds(cfg.seed)  # one per environment with a grid over seeds
-    vehicle = WingedCone(cfg.vehicle.preset, B,
-                         uncertainty_spec(cfg), seed,
-                         cfg.vehicle.aero_corrections, device=cfg.sim.device, dtype=dtype, env_ids=ids)
-    tr = trim(vehicle.nominal(1), mach=cfg.scenario.mach, altitude=cfg.scenario.altitude)
-    scenario = build_scenario(cfg.scenario)
-    check_commands(scenario, tr, run_duration(cfg), "scenario._target_" if cfg.scenario._target_ else "scenario.name")
-    faults = Faults(cfg.faults, B, dtype, vehicle.device, seed, ids)
-    plant = ActuatedPlant(vehicle, cfg.actuator, cfg.sim.integrator, faults)
-    loops = {k: getattr(cfg.approximator, k) for k in ("loop1", "loop2", "loop3")}
+    B, grid, ids, dtype = plan.batch_size, plan.grid, plan.vehicle_ids, plan.dtype
+    vehicle = WingedCone(plan.vehicle.preset, B, plan.uncertainty, plan.seeds, plan.vehicle.aero_corrections,
+                         device=plan.device, dtype=dtype, env_ids=ids)
+    tr = trim(vehicle.nominal(1), mach=plan.mach, altitude=plan.altitude)
+    check_commands(plan.scenario, tr, plan.duration, plan.scenario_key)
+    faults = Faults(plan.faults, B, dtype, vehicle.device, plan.seeds, ids)
+    plant = ActuatedPlant(vehicle, plan.actuator, plan.integrator, faults)
     values = {} if grid is None else {k: grid.values(k, dtype, vehicle.device) for k in grid.keys if k != "seed"}
-    approximators = build_approximators(loops, B, seed, dtype, vehicle.device,
+    approximators = build_approximators(plan.loops, B, plan.seeds, dtype, vehicle.device,
                                         {k: v for k, v in values.items() if k.startswith("approximator.")})
-    controller = DynamicSurfaceController(vehicle.nominal(), cfg.controller, loops, tr,
-                                          math.radians(cfg.actuator.max_deflection_deg), approximators, scenario.mode,
-                                          {k.removeprefix("controller."): v for k, v in values.items()
-                                           if k.startswith("controller.")})
-    return vehicle, plant, controller, scenario, tr
+    controller = DynamicSurfaceController(vehicle.nominal(), plan.controller, plan.loops, tr,
+                                          math.radians(plan.actuator.max_deflection_deg), approximators,
+                                          plan.scenario.mode, {k.removeprefix("controller."): v
+                                                               for k, v in values.items() if k.startswith("controller.")})
+    return vehicle, plant, controller, plan.scenario, tr
 
 
-def screen_feasibility(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr) -> Feasibility:
+def screen_feasibility(plan: RunPlan, vehicle: WingedCone, tr) -> Feasibility:
     """The feasibility screen (:func:`~hsuav_torch.sim.feasibility.screen`) of every environment of ``vehicle`` for the
-    scenario of ``cfg`` at its flight condition, surface limit and ``sim.feasibility.margin_deg``. Without a grid over
+    plan's scenario at its flight condition, surface limit and ``sim.feasibility.margin_deg``. Without a grid over
     seeds every grid point flies the same vehicles: the first point's are screened and the verdict repeated."""
-    grid = parameter_grid(cfg)
-    n = cfg.sim.batch_size if grid is None or "seed" not in grid.keys else vehicle.batch_size
-    f = _screen(cfg, vehicle if n == vehicle.batch_size else vehicle.select(slice(0, n)), scenario, tr)
+    grid = plan.grid
+    n = plan.point_size if grid is None or "seed" not in grid.keys else vehicle.batch_size
+    f = _screen(plan, vehicle if n == vehicle.batch_size else vehicle.select(slice(0, n)), tr)
     return f.repeated(vehicle.batch_size // n)
 
 
-def _screen(cfg: ExperimentConfig, vehicle: WingedCone, scenario, tr) -> Feasibility:
-    return screen(vehicle, scenario, tr, run_duration(cfg), cfg.scenario.mach, cfg.scenario.altitude,
-                  math.radians(cfg.actuator.max_deflection_deg), math.radians(cfg.sim.feasibility.margin_deg))
+def _screen(plan: RunPlan, vehicle: WingedCone, tr) -> Feasibility:
+    return screen(vehicle, plan.scenario, tr, plan.duration, plan.mach, plan.altitude,
+                  math.radians(plan.actuator.max_deflection_deg), math.radians(plan.feasibility.margin_deg))
 
 
-def _resample(cfg: ExperimentConfig, feasibility: Feasibility, scenario, tr
-              ) -> tuple[ExperimentConfig, Feasibility, list[dict]]:
-    """(the config with ``sim.env_ids`` set so that every infeasible environment is replaced by a feasible one, the
-    verdict for those, the replacements ``[{"env", "replaced_by", "reason"}]``). Candidates are the environment
-    indices past the batch's, in order, screened a batch at a time for ``sim.feasibility.max_resample_rounds``
-    rounds; an environment named by ``faults.envs`` or ``uncertainty.overrides`` is kept (the setting names it)."""
-    ids = list(cfg.sim.env_ids) or list(range(cfg.sim.batch_size))
-    pinned = set(cfg.faults.envs) | {int(k) for k in cfg.uncertainty.overrides}
-    pending = [i for i in range(len(ids)) if not bool(feasibility.feasible[i]) and ids[i] not in pinned]
+def _resample(plan: RunPlan, feasibility: Feasibility, tr) -> tuple[RunPlan, Feasibility, list[dict]]:
+    """(the plan flying a feasible environment in place of every infeasible one, the verdict for those, the
+    replacements ``[{"env", "replaced_by", "reason"}]``). Candidates are the environment indices past the batch's,
+    in order, screened a batch at a time for ``sim.feasibility.max_resample_rounds`` rounds; an environment named by
+    ``faults.envs`` or ``uncertainty.overrides`` is kept (the setting names it)."""
+    ids = list(plan.chosen_ids) or list(range(plan.point_size))
+    pending = [i for i in range(len(ids)) if not bool(feasibility.feasible[i]) and ids[i] not in plan.pinned]
     feasible, reasons = feasibility.feasible[:len(ids)].clone(), list(feasibility.reasons[:len(ids)])
-    next_id, replaced, spec = max(ids) + 1, [], uncertainty_spec(cfg)
-    for _ in range(cfg.sim.feasibility.max_resample_rounds):
+    next_id, replaced, rounds = max(ids) + 1, [], plan.feasibility.max_resample_rounds
+    for _ in range(rounds):
         if not pending:
             break
         candidates = list(range(next_id, next_id + len(pending)))
         next_id += len(pending)
-        v = WingedCone(cfg.vehicle.preset, len(candidates), spec, cfg.seed, cfg.vehicle.aero_corrections,
-                       dtype=torch.float64, env_ids=candidates)
-        f = _screen(cfg, v, scenario, tr)
+        v = WingedCone(plan.vehicle.preset, len(candidates), plan.uncertainty, plan.seed,
+                       plan.vehicle.aero_corrections, dtype=torch.float64, env_ids=candidates)
+        f = _screen(plan, v, tr)
         still = []
         for i, c, ok in zip(pending, candidates, f.feasible.tolist()):
             if ok:
@@ -149,60 +103,59 @@ def _resample(cfg: ExperimentConfig, feasibility: Feasibility, scenario, tr
         pending = still
     if pending:
         log.warning("sim.feasibility.infeasible=resample: %d environments still infeasible after %d rounds; flown "
-                    "and reported as infeasible", len(pending), cfg.sim.feasibility.max_resample_rounds)
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, env_ids=ids))
+                    "and reported as infeasible", len(pending), rounds)
     base = Feasibility(feasible, reasons, feasibility.conditions, feasibility.margin_deg)
-    return cfg, base.repeated(len(feasibility.reasons) // len(ids)), replaced
+    return plan.with_env_ids(ids), base.repeated(len(feasibility.reasons) // len(ids)), replaced
 
 
-def screened_build(cfg: ExperimentConfig):
-    """:func:`build` after the feasibility screen: ``(cfg, (vehicle, plant, controller, scenario, trim), record)``,
-    with ``cfg`` the config flown (``sim.env_ids`` changed by ``sim.feasibility.infeasible=resample``) and ``record``
+def screened_build(plan: RunPlan):
+    """:func:`build` after the feasibility screen: ``(plan, (vehicle, plant, controller, scenario, trim), record)``,
+    with ``plan`` the plan flown (other environments with ``sim.feasibility.infeasible=resample``) and ``record``
     None without the screen, else ``{"feasibility": Feasibility, "resampled": [...]}``."""
-    built = build(cfg)
-    if not cfg.sim.feasibility.screen:
-        return cfg, built, None
-    feasibility = screen_feasibility(cfg, built[0], built[3], built[4])
+    built = build(plan)
+    if not plan.feasibility.screen:
+        return plan, built, None
+    feasibility = screen_feasibility(plan, built[0], built[4])
     replaced: list[dict] = []
-    if cfg.sim.feasibility.infeasible == "resample" and feasibility.n_infeasible:
-        cfg, feasibility, replaced = _resample(cfg, feasibility, built[3], built[4])
-        built = build(cfg)
+    if plan.feasibility.infeasible == "resample" and feasibility.n_infeasible:
+        plan, feasibility, replaced = _resample(plan, feasibility, built[4])
+        built = build(plan)
     if feasibility.n_infeasible:
-        first = feasibility.infeasible(list(env_ids(cfg)))[0]
+        first = feasibility.infeasible(list(plan.env_ids))[0]
         log.info("feasibility screen: %d of %d environments cannot be trimmed over the scenario's commands "
                  "(flown, reported apart, left out of the statistics), e.g. environment %s: %s",
                  feasibility.n_infeasible, len(feasibility.reasons), first["env"], first["reason"])
-    return cfg, built, {"feasibility": feasibility, "resampled": replaced}
+    return plan, built, {"feasibility": feasibility, "resampled": replaced}
 
 
-def command_limits(cfg: ExperimentConfig) -> dict[str, tuple[float, float]]:
-    """The range (rad) of each command the controller of ``cfg`` can fly: alpha within the trimmable range
+def command_limits(controller: ControllerParams) -> dict[str, tuple[float, float]]:
+    """The range (rad) of each command the controller can fly: alpha within the trimmable range
     (``controller.alpha_min_deg``, ``alpha_max_deg``), |mu| <= ``controller.mu_max_deg``, |beta|, |gamma| <= 5 deg."""
-    c = cfg.controller
+    c = controller
     return {"alpha_c": (math.radians(c.alpha_min_deg), math.radians(c.alpha_max_deg)),
             "mu_c": (-math.radians(c.mu_max_deg), math.radians(c.mu_max_deg)),
             "beta_c": (-math.radians(5.0), math.radians(5.0)),
             "gamma_c": (-math.radians(5.0), math.radians(5.0))}
 
 
-def controller_period(cfg: ExperimentConfig, plant: ActuatedPlant, ctrl: DynamicSurfaceController, scenario, tr,
-                      n_periods: int, outputs: str = "telemetry", point_size: int | None = None
-                      ) -> tuple[ControllerPeriod, Any, Any]:
+def controller_period(plan: RunPlan, plant: ActuatedPlant, ctrl: DynamicSurfaceController, tr, n_periods: int,
+                      outputs: str = "telemetry") -> tuple[ControllerPeriod, Any, Any]:
     """(period, initial carry, commands) of :meth:`ControllerPeriod.at_trim` for the objects :func:`build` made of
-    ``cfg``, with its steps, envelope and command limits."""
-    return ControllerPeriod.at_trim(plant, ctrl, scenario, tr, n_periods, dt=cfg.sim.dt, dtc=cfg.controller.dt,
-                                    envelope=cfg.sim.envelope, limits=command_limits(cfg),
-                                    params=cfg.scenario.params, outputs=outputs,
-                                    approximation=cfg.sim.approximation_metrics, point_size=point_size)
+    ``plan``, with its steps, envelope and command limits."""
+    return ControllerPeriod.at_trim(plant, ctrl, plan.scenario, tr, n_periods, dt=plan.dt, dtc=plan.controller.dt,
+                                    envelope=plan.envelope, limits=command_limits(plan.controller),
+                                    params=plan.scenario_params, outputs=outputs, approximation=plan.approximation,
+                                    point_size=plan.point_size)
 
 
-def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
+def simulate(cfg: RunPlan | ExperimentConfig | DictConfig | dict, progress: Any = None,
              stop: threading.Event | None = None, on_sample: Any = None, on_screen: Any = None) -> SimResult:
     """Run plant + actuators + controller for a batch and return signals and metrics.
 
     Parameters
     ----------
-    cfg : ExperimentConfig, OmegaConf object or dict (merged onto the defaults, validated first).
+    cfg : RunPlan (:func:`~hsuav_torch.experiment.plan.resolve`), or ExperimentConfig, OmegaConf object or dict
+        (merged onto the defaults, validated and resolved first).
     progress : optional callable (fraction done) for a progress bar.
     stop : optional event; once set, the run ends after the current controller period (after the first one at
         the earliest), as a KeyboardInterrupt would: what was simulated is returned, marked ``partial``. The
@@ -229,20 +182,18 @@ def simulate(cfg: ExperimentConfig | DictConfig | dict, progress: Any = None,
         An invalid config, or a run that cannot fit the machine's memory (:func:`~hsuav_torch.experiment.budget.check_memory`),
         before anything is allocated.
     """
-    cfg = as_experiment_config(cfg)
-    check_memory(cfg)
-    with intra_op_threads(batch_size(cfg)):
-        return _simulate(cfg, progress, stop, on_sample, on_screen)
+    plan = cfg if isinstance(cfg, RunPlan) else resolve(cfg)
+    check_memory(plan)
+    with intra_op_threads(plan.batch_size):
+        return _simulate(plan, progress, stop, on_sample, on_screen)
 
 
 @contextlib.contextmanager
 def intra_op_threads(batch: int) -> Iterator[None]:
     """A run of ``batch`` environments on one intra-op thread below :data:`~hsuav_torch._lowering.SMALL_BATCH`
     (restored afterwards), as the compiled small-batch period's own kernels are. Its tensors are too small for
-    threads to pay, but BLAS threads its matrix products (the approximators' layers: ``aten::mm``) all the same,
-    and with the other cores busy (a second job of a sweep, the other worker of the tests) each product then waits
-    for a thread to be scheduled: 1.9 ms a product. An eager run of 1 s at B = 8 with the other core busy took 16.3 s
-    on two threads and 5.1 s on one; alone, 6.3 s on two (2-core AMD EPYC, session 19)."""
+    threads to pay, but BLAS threads its matrix products (the approximators' layers) all the same, and with the other
+    cores busy each product then waits for a thread to be scheduled (docs/performance.md)."""
     if batch >= SMALL_BATCH:
         yield
         return
@@ -254,26 +205,22 @@ def intra_op_threads(batch: int) -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None, on_sample: Any, on_screen: Any
+def _simulate(plan: RunPlan, progress: Any, stop: threading.Event | None, on_sample: Any, on_screen: Any
               ) -> SimResult:
-    """:func:`simulate` of a validated ``cfg`` that fits the memory."""
-    cfg, (vehicle, plant, ctrl, scenario, tr), screened = screened_build(cfg)
+    """:func:`simulate` of a plan that fits the memory."""
+    plan, (vehicle, plant, ctrl, scenario, tr), screened = screened_build(plan)
     if on_screen is not None and screened is not None:
         on_screen(screened["feasibility"].feasible)
-    ids = env_ids(cfg)
-    grid = parameter_grid(cfg)
-    B, dtc = vehicle.batch_size, cfg.controller.dt
-    duration = run_duration(cfg)
-    n_ctrl = round(duration / dtc)
-    every = max(round(cfg.sim.log_dt / dtc), 1) if cfg.sim.log_dt > 0 else 0  # 0: no trajectory logging
+    ids, grid = plan.env_ids, plan.grid
+    B, dtc, n_ctrl, every = vehicle.batch_size, plan.controller.dt, plan.n_periods, plan.log_every
     rec = SignalRecorder(n_ctrl // every + 1) if every else None
-    period, carry, table = controller_period(cfg, plant, ctrl, scenario, tr, n_ctrl + 1,
-                                             outputs="state" if rec is None else "sample",
-                                             point_size=cfg.sim.batch_size)
-    mode = compile_mode(cfg.sim.compile)
+    period, carry, table = controller_period(plan, plant, ctrl, tr, n_ctrl + 1,
+                                             outputs="state" if rec is None else "sample")
+    mode = plan.compile_mode
     fast = PrecompiledStep(period, B) if mode != "never" else None
     run_period = period
-    exits_before = vehicle.validity_exits.clone()
+    inputs = None
+    warned_exits = False
     records: list[dict] = []
     interrupted = None
     start = time.perf_counter()
@@ -287,7 +234,7 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
                 if k and stop is not None and stop.is_set():
                     raise KeyboardInterrupt("stop requested")
                 t = k * dtc
-                carry = period.prepare(carry, t)
+                inputs = period.inputs(carry, t, table[k], inputs)
                 last = k == n_ctrl  # the last sample is measured, controlled and logged, not integrated
                 if k == 1:
                     eager_from = time.perf_counter()
@@ -295,12 +242,12 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
                     eager_s = (time.perf_counter() - eager_from) / max(k - 1, 1) if k else 0.0
                     if k:  # after eager periods: one layout, no shared storage (at_trim's carry has them)
                         carry = own(carry)
-                    if _fast_path_pays(mode, fast, (carry, table[k]), k, n_ctrl, eager_s):
+                    if _fast_path_pays(mode, fast, (carry, inputs), k, n_ctrl, eager_s):
                         run_period = fast
                 if last:
-                    carry, out = period.finish(carry, table[k])
+                    carry, out = period.finish(carry, inputs)
                 else:
-                    carry, out = run_period(carry, table[k])
+                    carry, out = run_period(carry, inputs)
                 if run_period is fast and k in (0, AUTO_DECIDE_AT):
                     log.info("controller period %s in %.1f s (%s)", fast.info["how"], fast.info["seconds"],
                              fast.info["path"])
@@ -312,8 +259,7 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
                 if last:
                     break
                 if bool(out["alarm"]):  # one host check per period: a divergence or a fit-range exit
-                    vehicle.validity_exits = exits_before + carry.exits
-                    vehicle.warn_exits()
+                    warned_exits = warned_exits or _warn_exits(carry.exits)
                     new = out["new"]
                     if bool(new.any()):
                         x_last = stacked(carry.s.vehicle)  # frozen where diverged: the state before this period
@@ -332,7 +278,6 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
                     estimate_at = 0.0
         except KeyboardInterrupt as err:
             interrupted = err
-    vehicle.validity_exits = exits_before + carry.exits
     ctrl.load_weights(carry.controller)  # the run's weights in the approximators' buffers (state_dict, the app)
     wall = time.perf_counter() - start
     info = {"wall_time_s": wall, "compile": dict(fast.info) if run_period is fast else {"how": "eager"},
@@ -340,14 +285,14 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
             "trim": {"alpha_deg": math.degrees(tr.alpha.item()), "delta_e_deg": math.degrees(tr.delta_e.item()),
                      "throttle": tr.throttle.item(), "V": tr.x[0, 3].item()},
             "scenario": scenario.description, "mode": scenario.mode, "divergences": records, "env_ids": list(ids),
-            "fit_range_exit_steps": vehicle.validity_exits.cpu(), "channels": period.metrics.channels}
+            "fit_range_exit_steps": carry.exits.cpu(), "channels": period.metrics.channels}
     if grid is not None:
         info["grid"] = grid
     if screened is not None:
         f = screened["feasibility"]
         info["feasibility"] = {"screened": True, "margin_deg": f.margin_deg, "conditions": f.conditions,
                                "reasons": f.reasons, "resampled": screened["resampled"],
-                               "env_ids": list(cfg.sim.env_ids)}
+                               "env_ids": list(plan.chosen_ids)}
     else:
         info["feasibility"] = {"screened": False}
     base = SimResult(time=torch.zeros(0), signals={}) if rec is None else rec.result()
@@ -365,6 +310,19 @@ def _simulate(cfg: ExperimentConfig, progress: Any, stop: threading.Event | None
     if interrupted is not None:
         base.info["interrupted"] = True
     return base
+
+
+def _warn_exits(exits: Tensor) -> bool:
+    """Warn that environments have left the aerodynamic fits' range (``exits`` [B]: plant steps outside it); returns
+    whether it warned (once a run is enough)."""
+    if not bool(exits.any()):
+        return False
+    envs = torch.nonzero(exits).flatten()[:8].tolist()
+    warnings.warn(f"WingedCone: state left the validity range of the aerodynamic fits (alpha in [-1, 12] deg, "
+                  f"|delta| <= 20 deg, Mach in [4, 24]) in environments {envs}"
+                  f"{' ...' if int((exits > 0).sum()) > 8 else ''}; counts per environment in the result's "
+                  f"info['fit_range_exit_steps']", RuntimeWarning, stacklevel=3)
+    return True
 
 
 # sim.compile=auto: the run decides after this many eager periods, from their measured cost, whether compiling pays.

@@ -34,6 +34,7 @@ from .config import ExperimentConfig
 from ..errors import ConfigError, MissingDependencyError
 from .grid import flatten_grid
 from .objective import RunningBound
+from .plan import RunPlan
 
 __all__ = ["check_dependencies", "StudyStorage", "Study", "sweep_study", "Pruner", "AnyEvent", "SETTING_ATTR"]
 
@@ -205,8 +206,8 @@ class Pruner:
     sets ``event``, which ends the run after the current period as a stop request does.
     """
 
-    def __init__(self, cfg: ExperimentConfig, best: float | None, check_every: int = 25) -> None:
-        self.bound = RunningBound(cfg, [slice(None)])
+    def __init__(self, plan: RunPlan, best: float | None, check_every: int = 25) -> None:
+        self.bound = RunningBound(plan, [slice(None)])
         self.best, self.check_every = best, check_every
         self.event = threading.Event()
         self.pruned: dict[str, float] | None = None

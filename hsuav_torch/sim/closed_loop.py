@@ -15,18 +15,19 @@ from torch import Tensor
 from torch.utils import _pytree as pytree
 
 from .._lowering import small_sum
-from ..control.dsc import ControllerState, DynamicSurfaceController, b1_rows, matvec
+from ..control.dsc import ControllerState, ControllerTelemetry, DynamicSurfaceController
 from ..errors import ConfigError
 from ..vehicle.atmosphere import atmosphere
 from ..vehicle.dynamics import mix_elevons
 from ..vehicle.state import INPUT_NAMES, STATE_NAMES, ControlInput, VehicleState, named, stacked
 from ..vehicle.trim import TrimResult
+from .faults import FaultInputs
 from .metrics import StreamingMetrics
 from .plant import ActuatedPlant, PlantState
 from .scenarios import Scenario
 
-__all__ = ["ControllerPeriod", "PeriodCarry", "own", "CommandStream", "Envelope", "command_table", "commands_from_row",
-           "lumped_uncertainty", "tracking_errors"]
+__all__ = ["ControllerPeriod", "PeriodCarry", "PeriodInputs", "own", "CommandStream", "Envelope", "command_table",
+           "commands_from_row", "lumped_uncertainty", "tracking_errors", "pack_sample"]
 
 
 @dataclass
@@ -133,35 +134,53 @@ def _divergence(x: VehicleState, env: Envelope) -> tuple[Tensor, Tensor]:
     return reason >= 0, reason
 
 
-def tracking_errors(x: VehicleState, cmd: dict[str, Tensor], tel: dict[str, Tensor]) -> dict[str, Tensor]:
+def tracking_errors(x: VehicleState, cmd: dict[str, Tensor], tel: ControllerTelemetry) -> dict[str, Tensor]:
     """The tracking error [B] of every channel the metrics follow: alpha, beta, mu against step 2's reference x2d
     (rad), V against its command (m/s) and, in flight-path mode, gamma, chi as step 1's errors z1 (rad)."""
-    errs = {"alpha": x.alpha - tel["x2d"][:, 0], "beta": x.beta - tel["x2d"][:, 1], "mu": x.mu - tel["x2d"][:, 2],
-            "V": x.V - cmd["V_c"]}
-    if "z1" in tel:
-        errs.update(gamma=tel["z1"][:, 0], chi=tel["z1"][:, 1])
+    alpha_d, beta_d, mu_d = tel.x2d.unbind(-1)
+    errs = {"alpha": x.alpha - alpha_d, "beta": x.beta - beta_d, "mu": x.mu - mu_d, "V": x.V - cmd["V_c"]}
+    if tel.z1 is not None:
+        errs["gamma"], errs["chi"] = tel.z1.unbind(-1)
     return errs
 
 
-def lumped_uncertainty(plant: ActuatedPlant, x: VehicleState, u0: ControlInput, tel: dict[str, Tensor]
-                       ) -> tuple[Tensor, Tensor]:
+def lumped_uncertainty(plant: ActuatedPlant, ctrl: DynamicSurfaceController, x: VehicleState, u0: ControlInput,
+                       tel: ControllerTelemetry, faults: FaultInputs | None = None) -> tuple[Tensor, Tensor]:
     """(Delta2 [B, 3] rad/s, Delta3 [B, 3] rad/s^2): what the controller's nominal model leaves out of steps 2 and 3 in
     this period, the terms its approximators N2, N3 estimate (docs/controller.md#adaptive-laws)::
 
         Delta2 = f2(x, u) - f2,nom(x^, u0)                      f2 = [alpha, beta, mu]_dot - b1 [p, q, r]
         Delta3 = f3(x, u) - f3,nom(x^, u0) - b2,nom(x^, u0) du  f3 = [p, q, r]_dot
 
-    with f from the true plant (its uncertainty, faults and disturbances) at the true state ``x`` and the input the
-    airframe feels with the surfaces at the controller's commands u = u0 + du (throttle as measured), and the nominal
-    terms as the controller computed them at its measurement x^ (``tel``: ``f2_nom``, ``f3_nom``, ``b2``, ``du``).
+    with f from the true plant (its uncertainty, the period's faults and disturbances ``faults``) at the true state
+    ``x`` and the input the airframe feels with the surfaces at the controller's commands u = u0 + du (throttle as
+    measured), and the nominal terms as the controller ``ctrl`` computed them at its measurement x^ (``tel``:
+    ``f2_nom``, ``f3_nom``, ``b2``, ``du``).
     Since the error dynamics are z2_dot = -k2 z2 + b1 z3 + Delta2 - N2 - r2 + (filter error) and z3_dot = -k3 z3 -
     b1^T z2 + Delta3 - N3 - v3 + (actuator lag), N_i - Delta_i is what the approximator leaves uncancelled."""
-    du = tel["du"].unbind(-1)
+    du = tel.du.unbind(-1)
     left, right = mix_elevons(u0.delta_e + du[0], u0.delta_a + du[1])
-    dx = plant.vehicle.derivatives(x, plant.airframe_input((left, right, u0.delta_r + du[2]), u0.throttle))
-    f2 = [d - bx for d, bx in zip((dx.alpha, dx.beta, dx.mu), matvec(b1_rows(x.alpha, x.beta), (x.p, x.q, x.r)))]
-    delta3 = torch.stack((dx.p, dx.q, dx.r), -1) - tel["f3_nom"] - small_sum(tel["b2"] * tel["du"].unsqueeze(1), -1)
-    return torch.stack(f2, -1) - tel["f2_nom"], delta3
+    dx = plant.vehicle_derivatives(x, plant.airframe_input((left, right, u0.delta_r + du[2]), u0.throttle, faults),
+                                   faults)
+    delta3 = torch.stack((dx.p, dx.q, dx.r), -1) - tel.f3_nom - small_sum(tel.b2 * tel.du.unsqueeze(1), -1)
+    return ctrl.attitude_drift(x, dx) - tel.f2_nom, delta3
+
+
+def pack_sample(layout: Mapping[str, tuple[str, ...]], signals: Mapping[str, Tensor]) -> Tensor:
+    """The signals named by ``layout`` (name -> component names), each [B, ...] in ``signals``, as one tensor [B, n]:
+    their columns in the layout's order (what a run logs per sample, :attr:`ControllerPeriod.layout`)."""
+    parts = [signals[k] for k in layout]
+    B = parts[0].shape[0]
+    return torch.cat([t.reshape(B, -1) for t in parts], -1)
+
+
+class PeriodInputs(NamedTuple):
+    """What one controller period reads besides its carry, made by :meth:`ControllerPeriod.inputs` on the host:
+    ``commands``, one row [n] of :class:`CommandStream`, and ``faults``, the period's faults, disturbance and sensor
+    noise time (:class:`~hsuav_torch.sim.faults.FaultInputs`). Tensors, so that a compiled period serves every value."""
+
+    commands: Tensor
+    faults: FaultInputs
 
 
 class PeriodCarry(NamedTuple):
@@ -179,29 +198,29 @@ class PeriodCarry(NamedTuple):
 
 
 class ControllerPeriod:
-    """One controller period of the closed loop for the whole batch, a pure function ``period(carry, row) -> (carry,
-    out)``; the unit the fast path compiles.
+    """One controller period of the closed loop for the whole batch, a pure function ``period(carry, inputs) ->
+    (carry, out)``; the unit the fast path compiles.
 
     Measure, run the controller (its adaptation and filters included), accumulate the metrics, integrate the
     plant over the period in ``n_sub`` steps of ``dt`` with the commands held, count fit-range exits, and check
     the flight envelope, freezing diverged environments. Everything that evolves is in the :class:`PeriodCarry`;
-    the numbers a run may vary (gains, time constants, adaptation gains, uncertainty draws) are tensors of the
-    objects it holds (``plant``, ``ctrl``), read as inputs. No host synchronisation and no Python that depends on
-    the data, so that ``torch.compile`` makes one graph of it, from the first period on
-    (:class:`~hsuav_torch._lowering.PrecompiledStep`).
+    what varies with time (the commands, the faults, the disturbance, the sensor noise's time) is in the
+    :class:`PeriodInputs` (:meth:`inputs`, the host's part of the period); the numbers a run may vary (gains, time
+    constants, adaptation gains, uncertainty draws) are tensors of the objects it holds (``plant``, ``ctrl``), read
+    as inputs. No host synchronisation and no Python that depends on the data, so that ``torch.compile`` makes one
+    graph of it, from the first period on (:class:`~hsuav_torch._lowering.PrecompiledStep`).
 
-    Call with the carry and one row of :class:`CommandStream`, after :meth:`prepare` (the host's part of the period).
     Returns the next carry (the plant state frozen where diverged) and a dict: ``new`` (bool [B], diverged in this
     period), ``reason`` (index into DIVERGENCE_REASONS [B]), ``alarm`` (bool []: an environment diverged or left the
     fits' range in this period, so that a run checks one flag per period on the host) and, by ``outputs``:
 
-    * ``"telemetry"``: ``x`` (VehicleState), ``u_meas``, ``u_cmd`` (ControlInput), ``cmd`` and ``tel`` (the
-      controller's telemetry), for an analysis that reads them;
-    * ``"sample"``: ``sample``, the signals a run logs in one tensor [B, n] (:attr:`layout` names its columns), and
-      ``weights``, the adapted tensors of each grid point's first environment [G, k] (:attr:`weight_layout`): what a
-      run that logs trajectories records. Two outputs instead of ~40, so that a compiled
-      period costs about what it costs without (the output tensors and their Python objects cost more than computing
-      them: 0.248 against 0.193 ms per period at B = 1 with the ~40, 0.201 with the one);
+    * ``"telemetry"``: ``x`` (VehicleState), ``u_meas``, ``u_cmd`` (ControlInput), ``cmd``, ``tel`` (the controller's
+      :class:`~hsuav_torch.control.dsc.ControllerTelemetry`), ``lyapunov`` ([B], the composite Lyapunov value) and,
+      with ``approximation``, ``Delta2``, ``Delta3`` (:func:`lumped_uncertainty`), for an analysis that reads them;
+    * ``"sample"``: ``sample``, the signals a run logs in one tensor [B, n] (:func:`pack_sample`; :attr:`layout`
+      names its columns), and ``weights``, the adapted tensors of each grid point's first environment [G, k]
+      (:attr:`weight_layout`): what a run that logs trajectories records, in two outputs, since a compiled period's
+      output tensors cost more than computing them (docs/performance.md);
     * ``"state"``: nothing more (a run without trajectory logging).
     """
 
@@ -212,6 +231,8 @@ class ControllerPeriod:
                  outputs: str = "telemetry", approximation: bool = True, point_size: int | None = None) -> None:
         if outputs not in self.OUTPUTS:
             raise ValueError(f"outputs={outputs!r}: expected one of {self.OUTPUTS}")
+        if plant.faults is None:
+            raise ValueError("the closed loop's plant needs its Faults (none active: Faults of an empty FaultSpec)")
         self.plant, self.ctrl, self.metrics, self.faults = plant, ctrl, metrics, plant.faults
         self.mode, self.names, self.u_trim, self.outputs = mode, names, u_trim, outputs
         self.approximation = approximation
@@ -265,8 +286,8 @@ class ControllerPeriod:
         else:
             layout.update(x1c=("gamma", "chi"), ref1=("gamma", "chi"), z1=("gamma", "chi"), N1=("alpha", "mu"))
         for loop, a in self.ctrl.approx.items():
-            if a._gains():
-                layout[f"weight_norm_{loop}"] = tuple(a._gains())
+            if a.adaptation_gains():
+                layout[f"weight_norm_{loop}"] = tuple(a.adaptation_gains())
         return layout
 
     def _weight_layout(self) -> dict[str, tuple[str, ...]]:
@@ -289,45 +310,53 @@ class ControllerPeriod:
         for i, (loop, a) in enumerate(self.ctrl.approx.items(), start=1):
             for name, w in state.weights[loop].items():
                 if f"{name}{i}_env0" in self.weight_layout:
-                    w = a._deviation(name, w) if name in ("C", "Wd") else w
+                    w = a.deviation(name, w) if name in ("C", "Wd") else w
                     parts.append(w[::self.point_size].reshape(w.shape[0] // self.point_size, -1))
         return torch.cat(parts, -1)
 
     def sample(self, out: dict[str, Any]) -> Tensor:
         """The logged signals of a period's telemetry (``out`` as :meth:`control` returns it) in one tensor [B, n],
-        columns as :attr:`layout` orders them."""
-        named_ = {"x": stacked(out["x"]), "u": stacked(out["u_meas"]), "u_cmd": stacked(out["u_cmd"])}
+        columns as :attr:`layout` orders them (:func:`pack_sample`)."""
+        signals = {"x": stacked(out["x"]), "u": stacked(out["u_meas"]), "u_cmd": stacked(out["u_cmd"]),
+                   "lyapunov": out["lyapunov"], "Delta2": out["Delta2"], "Delta3": out["Delta3"], **out["cmd"],
+                   **{k: v for k, v in out["tel"]._asdict().items() if v is not None}}
         weights = out["controller"].weights
         for loop, a in self.ctrl.approx.items():
             if f"weight_norm_{loop}" in self.layout:
-                named_[f"weight_norm_{loop}"] = torch.stack(list(a.weight_norms(weights[loop]).values()), -1)
-        tel, cmd = out["tel"], out["cmd"]
-        parts = [named_[k] if k in named_ else cmd[k] if k in cmd else tel[k] for k in self.layout]
-        B = parts[0].shape[0]
-        return torch.cat([t.reshape(B, -1) for t in parts], -1)
+                signals[f"weight_norm_{loop}"] = torch.stack(list(a.weight_norms(weights[loop]).values()), -1)
+        return pack_sample(self.layout, signals)
 
-    def control(self, carry: PeriodCarry, row: Tensor) -> dict[str, Any]:
+    def inputs(self, carry: PeriodCarry, t: float, commands: Tensor, previous: PeriodInputs | None = None
+               ) -> PeriodInputs:
+        """The host's part of the period at ``t`` (s): its inputs, from the commands ``commands`` (a row of
+        :class:`CommandStream`) and the faults at ``t`` (:meth:`~hsuav_torch.sim.faults.Faults.inputs`: a surface
+        sticks where ``carry`` has it at the onset; ``previous``, the inputs of the period before, keep it there)."""
+        faults = self.faults.inputs(t, carry.s.actuators[:3], previous.faults if previous is not None else None)
+        return PeriodInputs(commands, faults)
+
+    def control(self, carry: PeriodCarry, inputs: PeriodInputs) -> dict[str, Any]:
         """The controller's half of the period (no plant step): also what the run's last sample does. Returns the
         telemetry (as ``outputs="telemetry"``) with the controller's next state (``controller``) and the metrics'
         accumulators with this period (``metrics``)."""
         x, u_meas = self.plant.split(carry.s)
-        cmd = commands_from_row(self.names, row, self.mode, x.h.shape[0])
-        state, u_cmd, tel = self.ctrl.step(carry.controller, self.faults.measure(x), u_meas, cmd)
+        cmd = commands_from_row(self.names, inputs.commands, self.mode, x.h.shape[0])
+        state, u_cmd, tel = self.ctrl.step(carry.controller, self.faults.measure(x, inputs.faults.time), u_meas, cmd)
         errs = tracking_errors(x, cmd, tel)
         surfaces = range(3)  # delta_e, delta_a, delta_r
         acc = self.metrics.update(carry.metrics, errs, [u_meas[i] - self.u_trim[i] for i in surfaces],
-                                  [(u_meas[i] - carry.u_prev[i]) / self.dtc for i in surfaces], tel["saturated"])
+                                  [(u_meas[i] - carry.u_prev[i]) / self.dtc for i in surfaces], tel.saturated)
         # The theory's quantities: the composite Lyapunov value, and whether each approximator's inputs left the box
         # [-1, 1]^n their scaling and the RBF grids are made for (the approximation set Omega).
-        tel["lyapunov"] = self.ctrl.lyapunov(tel, state)
-        acc = self.metrics.update_stability(acc, tel["lyapunov"], {
-            loop: small_sum((tel[f"X{loop[-1]}"].abs() > 1.0).to(x.h.dtype), -1) > 0 for loop in self.metrics.loops})
+        lyapunov = self.ctrl.lyapunov(tel, state)
+        acc = self.metrics.update_stability(acc, lyapunov, {
+            loop: small_sum((getattr(tel, f"X{loop[-1]}").abs() > 1.0).to(x.h.dtype), -1) > 0
+            for loop in self.metrics.loops})
+        delta2 = delta3 = None
         if self.approximation:  # the true lumped uncertainty against the approximators' estimates
-            tel["Delta2"], tel["Delta3"] = lumped_uncertainty(self.plant, x, u_meas, tel)
-            acc = self.metrics.update_approximation(acc, {"2": (tel["N2"], tel["Delta2"]),
-                                                          "3": (tel["N3"], tel["Delta3"])})
-        return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel, "controller": state,
-                "metrics": acc}
+            delta2, delta3 = lumped_uncertainty(self.plant, self.ctrl, x, u_meas, tel, inputs.faults)
+            acc = self.metrics.update_approximation(acc, {"2": (tel.N2, delta2), "3": (tel.N3, delta3)})
+        return {"x": x, "u_meas": u_meas, "u_cmd": u_cmd, "cmd": cmd, "tel": tel, "lyapunov": lyapunov,
+                "Delta2": delta2, "Delta3": delta3, "controller": state, "metrics": acc}
 
     def _logged(self, out: dict[str, Any]) -> dict[str, Tensor]:
         """What ``outputs="sample"`` returns of a period's telemetry: ``sample`` and, with adapted tensors,
@@ -337,31 +366,22 @@ class ControllerPeriod:
             logged["weights"] = self.weights_sample(out["controller"])
         return logged
 
-    def prepare(self, carry: PeriodCarry, t: float) -> PeriodCarry:
-        """The host's part of the period at ``t`` (s), before it is called: the actuator faults at their onset, stuck
-        surfaces held where they stuck, the moment disturbance at ``t``. Returns the carry to call it with: the same
-        object unless surfaces are held. The period's own objects change only in value (tensors written in place, or
-        rebound to tensors of the same layout), so that a compiled period's guards, once checked, still hold
-        (:class:`~hsuav_torch._lowering.PrecompiledStep`)."""
-        self.faults.update(t, carry.s.actuators[:3])
-        held = self.plant.hold_stuck(carry.s)
-        self.plant.vehicle.disturbance = self.faults.disturbance(t)
-        return carry if held is carry.s else carry._replace(s=held)
-
-    def finish(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
+    def finish(self, carry: PeriodCarry, inputs: PeriodInputs) -> tuple[PeriodCarry, dict[str, Any]]:
         """The run's last sample: measured, controlled (the weights adapt once more) and accumulated, not integrated.
         Returns the final carry and the telemetry (:meth:`control`), with what ``outputs="sample"`` logs."""
-        out = self.control(carry, row)
+        carry = carry._replace(s=self.plant.hold_stuck(carry.s, inputs.faults))
+        out = self.control(carry, inputs)
         if self.outputs == "sample":
             out.update(self._logged(out))
         return carry._replace(controller=out["controller"], metrics=out["metrics"]), out
 
-    def __call__(self, carry: PeriodCarry, row: Tensor) -> tuple[PeriodCarry, dict[str, Any]]:
-        out = self.control(carry, row)
+    def __call__(self, carry: PeriodCarry, inputs: PeriodInputs) -> tuple[PeriodCarry, dict[str, Any]]:
+        carry = carry._replace(s=self.plant.hold_stuck(carry.s, inputs.faults))
+        out = self.control(carry, inputs)
         u_cmd, s = out["u_cmd"], carry.s
         s_next, exits = s, torch.zeros_like(carry.exits)
         for _ in range(self.n_sub):
-            s_next, outside = self.plant.advance(s_next, u_cmd, self.dt)
+            s_next, outside = self.plant.advance(s_next, u_cmd, self.dt, inputs.faults)
             exits = exits + outside
         div, reason = _divergence(s_next.vehicle, self.envelope)
         diverged = carry.metrics["diverged"]
@@ -370,7 +390,7 @@ class ControllerPeriod:
         s_next = pytree.tree_map(lambda held, moved: torch.where(frozen, held, moved), s, s_next)
         nxt = PeriodCarry(s_next, out["u_meas"], out["controller"], out["metrics"], carry.exits + exits)
         if self.outputs == "telemetry":
-            kept = {k: out[k] for k in ("x", "u_meas", "u_cmd", "cmd", "tel")}
+            kept = {k: out[k] for k in ("x", "u_meas", "u_cmd", "cmd", "tel", "lyapunov", "Delta2", "Delta3")}
         else:
             kept = self._logged(out) if self.outputs == "sample" else {}
         return nxt, {**kept, "new": new, "reason": reason, "alarm": (new | (exits > 0)).any()}

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import zlib
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import torch
 from torch import Tensor
@@ -22,7 +22,7 @@ from ..columns import columns
 from ..counter_rng import environment_indices, hash32, normal, seed_key
 from ..vehicle.state import STATE_NAMES, VehicleState, named, stacked
 
-__all__ = ["Faults", "FaultSpec", "SURFACES", "SENSOR_CHANNELS"]
+__all__ = ["Faults", "FaultInputs", "FaultSpec", "SURFACES", "SENSOR_CHANNELS"]
 
 SURFACES = ("left", "right", "rudder")
 SENSOR_CHANNELS = STATE_NAMES
@@ -52,8 +52,28 @@ class FaultSpec:
     moment_length: float = 2.0  # s, pulse length or sine period
 
 
+class FaultInputs(NamedTuple):
+    """The faults of one controller period, as inputs of the period (tensors: one compiled period serves every value),
+    made by :meth:`Faults.inputs` on the host before each period.
+
+    time : s, [] float64: the period's time, which keys the sensor noise.
+    effectiveness, bias : [B, 3] (left, right, rudder): the surfaces' remaining fraction and bias (rad), 1 and 0
+        before ``onset_time``.
+    stuck, stuck_position : bool [B, 3] and rad [B, 3]: the stuck surfaces and where they stuck.
+    moment : [B, 3] N m, the moment disturbance (roll, pitch, yaw).
+    """
+
+    time: Tensor
+    effectiveness: Tensor
+    bias: Tensor
+    stuck: Tensor
+    stuck_position: Tensor
+    moment: Tensor
+
+
 class Faults:
-    """The faults of one run for a batch of B environments (see :class:`FaultSpec`).
+    """The faults of one run for a batch of B environments (see :class:`FaultSpec`): what they are per environment
+    (tensors it holds, fixed for the run) and, by :meth:`inputs`, what they are at each period.
 
     ``env_ids`` are the environments' indices (default 0 .. B - 1), which ``FaultSpec.envs`` refer to."""
 
@@ -71,59 +91,67 @@ class Faults:
         bias = torch.tensor([math.radians(cfg.bias_deg.get(s, 0.0)) for s in SURFACES], dtype=dtype, device=device)
         self._effectiveness = 1.0 + m * (eff - 1.0)  # [B, 3], from onset_time on
         self._bias = m * bias  # [B, 3]
-        self.effectiveness, self.bias = torch.ones_like(self._effectiveness), torch.zeros_like(self._bias)
         self.has_surface_faults = bool(cfg.effectiveness) or bool(cfg.bias_deg)
         self.stuck_index = SURFACES.index(cfg.stuck_surface) if cfg.stuck_surface else None
-        self.stuck = torch.zeros(batch_size, 3, dtype=torch.bool, device=device)
-        self.stuck_position = torch.zeros(batch_size, 3, dtype=dtype, device=device)
+        # What the inputs are where nothing is active: each its own tensor (inputs that share storage would make a
+        # compiled period guard on the sharing).
+        self._healthy = (torch.ones_like(self._effectiveness), torch.zeros_like(self._bias),
+                         torch.zeros(batch_size, 3, dtype=torch.bool, device=device),
+                         torch.zeros(batch_size, 3, dtype=dtype, device=device),
+                         torch.zeros(batch_size, 3, dtype=dtype, device=device))
         k = lambda name: math.radians(1.0) if name in _ANGULAR else 1.0  # noqa: E731
         noise = torch.tensor([cfg.sensor_noise.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         sbias = torch.tensor([cfg.sensor_bias.get(n, 0.0) * k(n) for n in STATE_NAMES], dtype=dtype, device=device)
         self.noise_std, self.sensor_bias = m * noise, m * sbias
         self.has_sensor_faults = bool(cfg.sensor_noise) or bool(cfg.sensor_bias)
-        # The noise's keys that do not change in a run (seed, environment, stream), hashed once: a period hashes on from
-        # there with its time and the channel (16 mixes of its int64 hash instead of 48: a compiled period's lowering
-        # and code generation of them took ~60 s at B = 2, session 18). A tensor the compiled period reads, [B, 1]
-        # against the channels.
+        # The noise's keys that do not change in a run (seed, environment, stream), hashed once: a period hashes on
+        # from there with its time and the channel (fewer integer mixes in a compiled period; docs/performance.md).
         self.noise_start = hash32(seed_key(seed), ids, _NOISE_STREAM).unsqueeze(-1).to(device)  # int64 [B, 1]
         self.noise_channels = torch.arange(len(STATE_NAMES), device=device)
-        self.time = torch.zeros((), dtype=torch.float64, device=device)  # s, set by update(); keys the noise
         self.moment = m * torch.tensor(list(cfg.moment_amplitude), dtype=dtype, device=device)
         self.has_disturbance = any(v != 0 for v in cfg.moment_amplitude)
+        self.device = device
 
     @property
     def any(self) -> bool:
         """Whether this run has any fault or disturbance."""
         return self.has_surface_faults or self.has_sensor_faults or self.has_disturbance or self.stuck_index is not None
 
-    def update(self, t: float, surfaces: Sequence[Tensor]) -> None:
-        """Activate the actuator faults at ``onset_time``; ``surfaces`` are the current positions (rad) of the left
-        and right elevons and the rudder, as columns [B] (a PlantState's ``actuators[:3]``) or a tensor [B, 3]."""
-        if self.has_sensor_faults:
-            self.time.fill_(t)
-        if t < self.cfg.onset_time:
-            return
-        self.effectiveness, self.bias = self._effectiveness, self._bias
-        if self.stuck_index is None or bool(self.stuck.any()):
-            return
-        i = self.stuck_index
-        position = columns(surfaces)[i]
-        if self.cfg.stuck_at_deg is not None:
-            position = torch.full_like(position, math.radians(self.cfg.stuck_at_deg))
-        self.stuck[:, i] = self.mask
-        self.stuck_position[:, i] = position
+    def inputs(self, t: float, surfaces: Sequence[Tensor], previous: FaultInputs | None = None) -> FaultInputs:
+        """The faults at ``t`` (s): the actuator faults from ``onset_time`` on, a stuck surface held where it was at
+        the first period from then (``surfaces``: the current positions (rad) of the left and right elevons and the
+        rudder, as columns [B] or a tensor [B, 3]; ``previous``: the inputs of the period before, which hold the
+        stuck positions once taken), the moment disturbance at ``t``."""
+        one, zero, not_stuck, nowhere, no_moment = self._healthy
+        on = t >= self.cfg.onset_time
+        effectiveness, bias = (self._effectiveness, self._bias) if on else (one, zero)
+        stuck, position = not_stuck, nowhere
+        if previous is not None and previous.stuck is not not_stuck:  # stuck at an earlier period: held there
+            stuck, position = previous.stuck, previous.stuck_position
+        elif on and self.stuck_index is not None:
+            i = self.stuck_index
+            at = columns(surfaces)[i]
+            if self.cfg.stuck_at_deg is not None:
+                at = torch.full_like(at, math.radians(self.cfg.stuck_at_deg))
+            stuck, position = not_stuck.clone(), nowhere.clone()
+            stuck[:, i] = self.mask
+            position[:, i] = at
+        moment = self.disturbance(t)
+        return FaultInputs(torch.full((), t, dtype=torch.float64, device=self.device), effectiveness, bias, stuck,
+                           position, no_moment if moment is None else moment)
 
-    def effective_surfaces(self, surfaces: Tensor) -> Tensor:
+    def effective_surfaces(self, surfaces: Tensor, faults: FaultInputs) -> Tensor:
         """Deflections [B, 3] (left, right, rudder) the airframe feels: effectiveness x position + bias."""
-        return surfaces * self.effectiveness + self.bias if self.has_surface_faults else surfaces
+        return surfaces * faults.effectiveness + faults.bias if self.has_surface_faults else surfaces
 
-    def measure(self, x: VehicleState | Tensor) -> VehicleState | Tensor:
-        """The controller's measurement of the state x (named, or [B, 12]; returned in the same form): bias plus white
-        noise, a draw of (seed, environment, time of the last :meth:`update` to the microsecond, channel)."""
+    def measure(self, x: VehicleState | Tensor, time: Tensor | float = 0.0) -> VehicleState | Tensor:
+        """The controller's measurement of the state x (named, or [B, 12]; returned in the same form) at ``time`` (s,
+        a float64 tensor [] such as :attr:`FaultInputs.time`): bias plus white noise, a draw of (seed, environment,
+        time to the microsecond, channel)."""
         if not self.has_sensor_faults:
             return x
         xt = x if isinstance(x, Tensor) else stacked(x)
-        time_us = (self.time * 1e6).round().to(torch.int64)
+        time_us = (torch.as_tensor(time, dtype=torch.float64, device=xt.device) * 1e6).round().to(torch.int64)
         noise = normal(time_us, self.noise_channels, start=self.noise_start, dtype=xt.dtype)
         measured = xt + self.sensor_bias + self.noise_std * noise
         return measured if isinstance(x, Tensor) else named(VehicleState, measured)
