@@ -26,10 +26,11 @@ from hydra.errors import CompactHydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from .config import ExperimentConfig, batch_size, run_duration
+from .config import ExperimentConfig
 from ..errors import HsuavError
-from .simulation import as_experiment_config, simulate
-from .grid import ParameterGrid, parameter_grid, point_config, point_result, point_signals
+from .plan import resolve, to_schema
+from .simulation import simulate
+from .grid import ParameterGrid, point_config, point_result, point_signals
 from ..sim.result import SimResult
 from . import objective
 from .callbacks import stop_marker
@@ -84,12 +85,13 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     removed = prepare_run_dir(out_dir)
     if removed:
         log.info("removed the outputs of an earlier run in %s: %s", out_dir, ", ".join(removed))
-    cfg = as_experiment_config(cfg)
+    cfg = to_schema(cfg)
+    plan = resolve(cfg)
     torch.manual_seed(cfg.seed)
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     write_json(out_dir / "config_resolved.json", resolved)
     progress, bar = None, None
-    duration = run_duration(cfg)
+    duration = plan.duration
     if cfg.sim.progress and sys.stderr.isatty():
         bar = _progress_bar(duration)
 
@@ -99,8 +101,8 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
 
     # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end: one
     # TensorBoard run per grid point (tensorboard/<point label>), or tensorboard/ itself without a grid.
-    grid = parameter_grid(cfg)
-    trial, pruner = _join_study(cfg, study)
+    grid = plan.grid
+    trial, pruner = _join_study(cfg, study, plan)
     loggers = _tensorboard_loggers(cfg, out_dir, grid) if cfg.logger.tensorboard else {}
 
     def on_sample(t: float, signals: dict) -> None:
@@ -110,7 +112,7 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
             pruner.on_sample(t, signals)
 
     try:
-        result = simulate(cfg, progress=progress, stop=AnyEvent(stop, pruner and pruner.event),
+        result = simulate(plan, progress=progress, stop=AnyEvent(stop, pruner and pruner.event),
                           on_sample=on_sample if loggers or pruner else None,
                           on_screen=pruner.bound.set_feasible if pruner is not None else None)
     except BaseException:
@@ -146,7 +148,7 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     return summary
 
 
-def _join_study(cfg: ExperimentConfig, study: Study | None):
+def _join_study(cfg: ExperimentConfig, study: Study | None, plan):
     """(this job's trial, the pruner) of a job of an Optuna sweep: checks that the run flies the study's setting and
     reads the study's best value for ``objective.prune``; (None, None) outside a study (a plain run never prunes:
     there is nothing to compare it with)."""
@@ -160,7 +162,7 @@ def _join_study(cfg: ExperimentConfig, study: Study | None):
         return trial, None
     best = study.best_value()
     log.info("objective.prune: the study's best so far is %s", "none yet" if best is None else f"{best:.6g}")
-    return trial, Pruner(cfg, best)
+    return trial, Pruner(plan, best)
 
 
 def _progress_bar(duration: float):
@@ -200,7 +202,7 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
     (its values, label and the overrides that fly it alone, then the keys of a run's metrics.json); its figures and
     TensorBoard events are written per point, in ``figures/<label>/`` and ``tensorboard/<label>/``."""
     grid: ParameterGrid | None = result.info.get("grid")
-    summary = summarize(result, batch_size(cfg))
+    summary = summarize(result, len(result.info["env_ids"]))
     summary["objective"] = _objective(cfg, result, result.info.get("pruned"))
     summary.update(seed=cfg.seed, scenario=cfg.scenario.name, approximator=cfg.approximator.name,
                    config=resolved, provenance=provenance(),
@@ -217,7 +219,7 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
         summary["grid"] = {"keys": list(grid.keys), "batch_size": grid.batch_size, "points": [p[3] for p in parts]}
     write_json(out_dir / "metrics.json", summary)
     if cfg.logger.trajectory and result.time.numel():
-        title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={batch_size(cfg)}, "
+        title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={len(result.info['env_ids'])}, "
                  f"seed={cfg.seed}, env 0")
         save_trajectory(result, out_dir / "trajectory.npz", title)
     drawn = [p for p in parts if cfg.logger.figures and p[2].time.numel()]
