@@ -208,7 +208,7 @@ def test_a_terminal_shows_a_progress_bar_per_job_of_a_sweep(tmp_path: Path) -> N
 
 
 def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path: Path, monkeypatch) -> None:
-    """Figures of a batch draw the 5-95 % band of the environments; a channel that is round-off is drawn as zero with
+    """Figures of a batch draw a band over the environments; a channel that is round-off is drawn as zero with
     a note, not as a 1e-15 signal; Fig. 7 has a panel per output, a line and a legend entry per hidden unit."""
     import matplotlib
 
@@ -231,7 +231,7 @@ def test_figures_show_the_batch_band_zero_channels_and_a_weights_legend(tmp_path
     figures.paper_figures(result, tmp_path)
     alpha, beta, w3 = drawn["fig3_alpha"], drawn["fig4_beta"], drawn["fig7_W3"]
     assert any(isinstance(c, matplotlib.collections.PolyCollection) for c in alpha.collections)  # the band
-    assert "5-95 % of the 4 environments" in [t.get_text() for t in alpha.get_legend().get_texts()]
+    assert "min-max of the 4 environments" in [t.get_text() for t in alpha.get_legend().get_texts()]
     assert beta.get_ylim() == (-1.0, 1.0) and any("numerically zero" in t.get_text() for t in beta.texts)
     # Fig. 7 per output: one panel per output of W3 with one line per hidden unit, one legend below them.
     panels, legend_strip = drawn["fig7_W3_figure"].axes[:3], drawn["fig7_W3_figure"].axes[3]

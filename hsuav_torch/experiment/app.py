@@ -34,7 +34,7 @@ from .grid import ParameterGrid, point_config, point_result, point_signals
 from ..sim.result import SimResult
 from . import objective
 from .callbacks import stop_marker
-from .figures import FigureJob, available_processes, write_figures
+from .figures import FigureJob, available_processes, figure_options, write_figures
 from .outputs import prepare_run_dir, write_atomic, write_json
 from .provenance import provenance
 from .report import summarize
@@ -224,7 +224,8 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
         save_trajectory(result, out_dir / "trajectory.npz", title)
     drawn = [p for p in parts if cfg.logger.figures and p[2].time.numel()]
     jobs = [FigureJob(res, fig_dir, f"{cfg.scenario.name}, approximator={cfg.approximator.name}, "
-                      f"B={cfg.sim.batch_size}, seed={cfg.seed}, env 0" + ("" if g is None else f", {grid.label(g)}"))
+                      f"B={cfg.sim.batch_size}, seed={cfg.seed}, env 0" + ("" if g is None else f", {grid.label(g)}"),
+                      **figure_options(cfg.logger))
             for g, _, res, _, fig_dir in drawn]
     figs = dict(zip((p[0] for p in drawn), write_figures(jobs, available_processes(cfg.logger.figure_processes))))
     loggers = dict(loggers or {})

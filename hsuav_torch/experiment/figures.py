@@ -1,7 +1,9 @@
-"""Figures of a run as PNG files (matplotlib, Agg backend), labelled with units.
+"""Figures of a run as PNG, PDF, SVG or EPS files (matplotlib, Agg backend), labelled with units.
 
 :func:`paper_figures` writes the paper's Figs. 1-7 (gamma/theta, p, alpha, beta, q, r tracking with
-command and reference, and the W3 weights), plus bank, tracking errors and control surfaces.
+command and reference, and the W3 weights), plus bank, tracking errors and control surfaces. How they look for a
+paper (:class:`FigureStyle`): the resolution, the run-description titles on or off, and a matplotlib style sheet (a
+name or an .mplstyle / rcParams file), whose ``font.size`` the figures' own font sizes scale with.
 """
 
 from __future__ import annotations
@@ -26,11 +28,102 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from ..errors import ConfigError  # noqa: E402
 from ..sim.result import SimResult  # noqa: E402
 from .outputs import write_atomic  # noqa: E402
 
-__all__ = ["FIGURES", "FigureJob", "paper_figures", "write_figures", "available_processes", "plot_states",
-           "plot_controls", "plot_comparison"]
+__all__ = ["FIGURES", "FORMATS", "FigureJob", "FigureStyle", "figure_options", "paper_figures", "write_figures",
+           "available_processes", "plot_states", "plot_controls", "plot_comparison"]
+
+FORMATS = ("png", "pdf", "svg", "eps")  # pdf, svg, eps: vector (eps has no transparency: bands are drawn opaque)
+DEFAULT_DPI = 110.0
+# A 5-95 % band needs at least 20 environments to leave one outside each end; below that the band is the min-max.
+_PERCENTILE_MIN_ENVS = 20
+
+
+class FigureStyle(NamedTuple):
+    """How the figures look.
+
+    dpi : float or None, dots per inch of raster formats (and of the raster parts of vector ones); None: the style
+        sheet's ``savefig.dpi`` if it sets one, else :data:`DEFAULT_DPI`.
+    titles : bool, the run's description (scenario, approximator, B, seed) over each figure; False for a paper,
+        whose caption says it (panel titles that tell panels apart stay).
+    style : str, a matplotlib style sheet: a name among ``matplotlib.pyplot.style.available`` or the path of an
+        .mplstyle / rcParams file (``key: value`` lines); "" for matplotlib's defaults.
+    """
+
+    dpi: float | None = None
+    titles: bool = True
+    style: str = ""
+
+    @classmethod
+    def of(cls, dpi: float | None = None, titles: bool = True, style: str | None = "",
+           keys: tuple[str, str, str] = ("dpi", "titles", "style")) -> "FigureStyle":
+        """A checked style; a bad value raises :class:`~hsuav_torch.errors.ConfigError` naming its key in ``keys``
+        (the config keys or command-line options the values came from)."""
+        if dpi is not None and (isinstance(dpi, bool) or not isinstance(dpi, (int, float)) or not 0 < dpi <= 2400
+                                or not math.isfinite(dpi)):
+            raise ConfigError(keys[0], dpi, "a resolution in (0, 2400] dots per inch (or null: the style's or 110)")
+        if not isinstance(titles, bool):
+            raise ConfigError(keys[1], titles, "true or false")
+        style = style or ""
+        if not isinstance(style, str):
+            raise ConfigError(keys[2], style, "a matplotlib style name or the path of an .mplstyle file")
+        if style and style not in (*plt.style.available, "default"):
+            path = Path(style).expanduser()
+            if not path.is_file():
+                raise ConfigError(keys[2], style, f"a matplotlib style name ({', '.join(sorted(plt.style.available))}) "
+                                  "or the path of an existing .mplstyle / rcParams file")
+            _check_rc_file(path, keys[2])
+            style = str(path.resolve())
+        return cls(None if dpi is None else float(dpi), titles, style)
+
+    def rc(self) -> list:
+        """The style list for ``matplotlib.pyplot.style.context``: the sheet, then the resolution."""
+        sheets: list = [self.style] if self.style else []
+        if self.dpi is not None:
+            sheets.append({"savefig.dpi": self.dpi})
+        return sheets
+
+
+def _check_rc_file(path: Path, key: str) -> None:
+    """Every ``key: value`` line of the rcParams file ``path`` names a matplotlib rcParam and a valid value."""
+    for n, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        name, sep, value = (s.strip() for s in line.partition(":"))
+        if not sep or name not in matplotlib.rcParams:
+            raise ConfigError(key, str(path), f"an rcParams file; line {n} ({raw.strip()!r}) is not 'rcparam: value'")
+        try:
+            matplotlib.RcParams({name: value.strip("'\"")})
+        except (ValueError, KeyError) as err:
+            raise ConfigError(key, str(path), f"an rcParams file; line {n}: {err}") from None
+
+
+def figure_options(logger: object) -> dict:
+    """``{"fmt": ..., "style": FigureStyle}`` (:class:`FigureJob`'s fields) of a run's figures from its logger config
+    (``figure_dpi``, ``figure_titles``, ``figure_style``, ``figure_format``), checked: a bad value raises
+    :class:`~hsuav_torch.errors.ConfigError` naming its ``logger.*`` key."""
+    style = FigureStyle.of(getattr(logger, "figure_dpi", None), getattr(logger, "figure_titles", True),
+                           getattr(logger, "figure_style", ""),
+                           keys=("logger.figure_dpi", "logger.figure_titles", "logger.figure_style"))
+    fmt = getattr(logger, "figure_format", "png")
+    if fmt not in FORMATS:
+        raise ConfigError("logger.figure_format", fmt, f"one of {', '.join(FORMATS)}")
+    return {"fmt": fmt, "style": style}
+
+
+def _fs(points: float) -> float:
+    """A font size of the house layout (set for matplotlib's 10 pt default), scaled with the style's ``font.size``."""
+    return points * float(matplotlib.rcParams["font.size"]) / 10.0
+
+
+def _heading(title: str | None, what: str = "") -> str | None:
+    """A figure's title: the run's ``title`` and what the figure shows, one a line; None when titles are off."""
+    if title is None:
+        return None
+    return "\n".join(s for s in (title, what) if s) or None
 
 _DEG = 180.0 / math.pi
 _LABELS = {
@@ -47,10 +140,13 @@ _STATE_AXES = {
 
 
 def _finish(fig: plt.Figure, path: Path) -> Path:
-    """Lay out, write atomically (an interrupted write leaves no truncated file) and close ``fig``."""
+    """Lay out, write atomically (an interrupted write leaves no truncated file) and close ``fig``, at the style's
+    ``savefig.dpi`` (:class:`FigureStyle`), else :data:`DEFAULT_DPI`."""
     fig.tight_layout()
+    dpi = matplotlib.rcParams["savefig.dpi"]
+    dpi = DEFAULT_DPI if dpi == "figure" else dpi
     try:
-        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png"))
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png"))
     finally:
         plt.close(fig)
     return path
@@ -79,12 +175,13 @@ def _hold_round_off(ax: plt.Axes, unit: str) -> None:
     ax.set_ylim(mid - 0.05 * scale, mid + 0.05 * scale)
     ax.ticklabel_format(axis="y", useOffset=False)
     note = "constant" if hi == lo else f"constant to round-off (varies by {hi - lo:.1g}{' ' + unit if unit else ''})"
-    ax.text(0.5, 0.12, note, ha="center", transform=ax.transAxes, fontsize=8)
+    ax.text(0.5, 0.12, note, ha="center", transform=ax.transAxes, fontsize=_fs(8))
 
 
-def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str) -> Path:
-    """Command, reference and actual of ``channel`` for environment ``env``; for a batch, the 5-95 % band of the
-    actual over every environment; a channel that is numerically zero is drawn as zero and says so."""
+def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str | None) -> Path:
+    """Command, reference and actual of ``channel`` for environment ``env``; for a batch, the band of the actual over
+    every environment (5-95 % from 20 environments on, below that min-max); a channel that is numerically zero is
+    drawn as zero and says so."""
     t = result.time.numpy()
     label, unit = _LABELS[channel]
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
@@ -93,11 +190,14 @@ def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str)
         ax.plot(t, np.zeros_like(t), lw=1.4, label="actual, command and reference")
         ax.set_ylim(-1.0, 1.0)
         ax.text(0.5, 0.6, f"numerically zero (|{channel}| < {np.abs(every).max():.1g} {unit}): not excited by this "
-                "scenario", ha="center", transform=ax.transAxes, fontsize=9)
+                "scenario", ha="center", transform=ax.transAxes, fontsize=_fs(9))
         return _label(fig, ax, label, unit, title, path)
-    if every.shape[1] > 1:
+    n = every.shape[1]
+    if n >= _PERCENTILE_MIN_ENVS:
         lo, hi = np.percentile(every, [5.0, 95.0], axis=1)
-        ax.fill_between(t, lo, hi, alpha=0.2, lw=0, label=f"5-95 % of the {every.shape[1]} environments")
+        ax.fill_between(t, lo, hi, alpha=0.2, lw=0, label=f"5-95 % of the {n} environments")
+    elif n > 1:
+        ax.fill_between(t, every.min(1), every.max(1), alpha=0.2, lw=0, label=f"min-max of the {n} environments")
     ax.plot(t, every[:, env], lw=1.4, label="actual")
     if channel in ("gamma", "chi"):
         if "x1c" in result.signals:
@@ -113,12 +213,13 @@ def _tracking(result: SimResult, channel: str, env: int, path: Path, title: str)
     return _label(fig, ax, label, unit, title, path)
 
 
-def _label(fig: plt.Figure, ax: plt.Axes, label: str, unit: str, title: str, path: Path) -> Path:
+def _label(fig: plt.Figure, ax: plt.Axes, label: str, unit: str, title: str | None, path: Path) -> Path:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"{label} [{unit}]")
-    ax.set_title(title, fontsize=9)
+    if title:
+        ax.set_title(title, fontsize=_fs(9))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=_fs(8))
     return _finish(fig, path)
 
 
@@ -142,7 +243,7 @@ def _weight_rows(result: SimResult, n_rows: int) -> tuple[str, list[str]]:
     return "centre", [f"centre {j}" for j in range(n_rows)]
 
 
-def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
+def _weights(result: SimResult, env_note: str, path: Path, title: str | None) -> Path:
     """The paper's Fig. 7, per output: one panel per output of step 3 (p, q, r; each with its own scale), one line
     per row of Ŵ3 (hidden unit or centre) in the same colour in every panel, so that a reader sees what each unit
     learns for each output. Rows: ``W3_env0`` components ``w<row>_<output>``."""
@@ -151,7 +252,9 @@ def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
         fig, ax = plt.subplots(figsize=(7.5, 3.6))
         ax.text(0.5, 0.5, "step 3 has no approximator (approximator=none)", ha="center", transform=ax.transAxes)
         ax.set_xlabel("time [s]")
-        ax.set_title(f"{title}\nŴ3 tuning weights ({env_note})", fontsize=9)
+        heading = _heading(title, f"Ŵ3 tuning weights ({env_note})")
+        if heading:
+            ax.set_title(heading, fontsize=_fs(9))
         return _finish(fig, path)
     w = result.signals["W3_env0"][:, 0].double().numpy()  # [T, rows * outputs]
     comps = result.components["W3_env0"]
@@ -175,28 +278,31 @@ def _weights(result: SimResult, env_note: str, path: Path, title: str) -> Path:
         column = w[:, [j for j, c in enumerate(comps) if c.endswith(f"_{out}")]]
         ax.set_ylabel(f"Ŵ3[·, {name}] [-]")
         ax.set_title(f"output {name} ({meaning}, column {out}): " + ("the adaptive bias" if rows == 1 else
-                     f"one line per {what}"), fontsize=8)
+                     f"one line per {what}"), fontsize=_fs(8))
         ax.grid(alpha=0.3)
         if np.abs(column).max() < 1e-12:
+            ax.set_ylim(-1.0, 1.0)  # autoscaled, the round-off would fill the panel like a signal
             ax.text(0.5, 0.5, f"numerically zero (|Ŵ3| < {max(np.abs(column).max(), 1e-300):.1g}): output {name} "
-                    "not excited", ha="center", transform=ax.transAxes, fontsize=8)
+                    "not excited", ha="center", transform=ax.transAxes, fontsize=_fs(8))
     for ax in axes[:-1]:
         ax.tick_params(labelbottom=False)
     axes[-1].set_xlabel("time [s]")
     if many:
         bar = fig.colorbar(plt.cm.ScalarMappable(norm=plt.Normalize(0, rows - 1), cmap="viridis"),
                            cax=fig.add_subplot(grid[:, 1]))
-        bar.set_label(f"{what} index (0 … {rows - 1})", fontsize=8)
+        bar.set_label(f"{what} index (0 … {rows - 1})", fontsize=_fs(8))
     elif rows > 1:
         strip = fig.add_subplot(grid[3, 0])
         strip.axis("off")
-        strip.legend(*axes[0].get_legend_handles_labels(), loc="center", fontsize=7, ncol=4, frameon=False,
-                     title=f"{rows} {what}s (Ŵ3 rows), the same colour in every panel", title_fontsize=7)
-    fig.suptitle(f"{title}\nŴ3 tuning weights per output ({env_note})", fontsize=9)
+        strip.legend(*axes[0].get_legend_handles_labels(), loc="center", fontsize=_fs(7), ncol=4, frameon=False,
+                     title=f"{rows} {what}s (Ŵ3 rows), the same colour in every panel", title_fontsize=_fs(7))
+    heading = _heading(title, f"Ŵ3 tuning weights per output ({env_note})")
+    if heading:
+        fig.suptitle(heading, fontsize=_fs(9))
     return _finish(fig, path)
 
 
-def _approximation(result: SimResult, path: Path, env: int, title: str) -> Path:
+def _approximation(result: SimResult, path: Path, env: int, title: str | None) -> Path:
     """N_i against the true lumped uncertainty Delta_i, steps 2 and 3, component by component (environment env)."""
     fig, axes = plt.subplots(3, 2, figsize=(9.0, 6.4), sharex=True)
     t = result.time.numpy()
@@ -212,15 +318,18 @@ def _approximation(result: SimResult, path: Path, env: int, title: str) -> Path:
             ax.set_ylabel(f"{comp} [{unit}]")
             ax.grid(alpha=0.3)
         axes[0, col].set_title(f"step {i}")
-        axes[0, col].legend(fontsize=8)
+        axes[0, col].legend(fontsize=_fs(8))
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"{title}\napproximators against the true lumped uncertainty (environment {env})", fontsize=9)
+    heading = _heading(title, f"approximators against the true lumped uncertainty (environment {env})")
+    if heading:
+        fig.suptitle(heading, fontsize=_fs(9))
     return _finish(fig, path)
 
 
-def plot_controls(result: SimResult, path: Path, env: int = 0, title: str = "") -> Path:
-    """Surface deflections (actual and commanded, deg) and throttle of environment ``env``."""
+def plot_controls(result: SimResult, path: Path, env: int = 0, title: str | None = "") -> Path:
+    """Surface deflections (actual and commanded, deg) and the fuel equivalence ratio φ (the scramjet's throttle
+    setting) of environment ``env``."""
     fig, axes = plt.subplots(4, 1, figsize=(8, 8.5), sharex=True)
     t = result.time.numpy()
     u = result.signal("u")[:, env].numpy()
@@ -231,21 +340,21 @@ def plot_controls(result: SimResult, path: Path, env: int = 0, title: str = "") 
         if uc is not None:
             axes[i].plot(t, uc[:, i] * _DEG, ":", lw=1.0, label="command")
         axes[i].set_ylabel(f"{lab.split(',')[0]} [deg]")
-        axes[i].set_title(lab, fontsize=8)
-        axes[i].legend(fontsize=7)
+        axes[i].set_title(lab, fontsize=_fs(8))
+        axes[i].legend(fontsize=_fs(7))
         _hold_round_off(axes[i], "deg")
     axes[3].plot(t, u[:, 3], lw=1.3)
-    axes[3].set_ylabel("throttle φ [-]")
+    axes[3].set_ylabel("fuel equivalence ratio φ [-]")
     _hold_round_off(axes[3], "")
     axes[3].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
     if title:
-        fig.suptitle(title, fontsize=9)
+        fig.suptitle(title, fontsize=_fs(9))
     return _finish(fig, path)
 
 
-def _errors(result: SimResult, path: Path, env: int, title: str) -> Path:
+def _errors(result: SimResult, path: Path, env: int, title: str | None) -> Path:
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     t = result.time.numpy()
     for name in ("z1", "z2"):
@@ -259,13 +368,14 @@ def _errors(result: SimResult, path: Path, env: int, title: str) -> Path:
     ax[1].set_xlabel("time [s]")
     for a, unit in zip(ax, ("deg", "deg/s")):
         a.grid(alpha=0.3)
-        a.legend(fontsize=7, ncol=3)
+        a.legend(fontsize=_fs(7), ncol=3)
         _hold_round_off(a, unit)
-    ax[0].set_title(title, fontsize=9)
+    if title:
+        ax[0].set_title(title, fontsize=_fs(9))
     return _finish(fig, path)
 
 
-def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") -> Path:
+def plot_states(result: SimResult, path: Path, env: int = 0, title: str | None = "") -> Path:
     """States h, V, gamma, chi, alpha, beta, mu, p, q, r of environment ``env`` against time."""
     fig, axes = plt.subplots(5, 2, figsize=(10, 11), sharex=True)
     t = result.time.numpy()
@@ -278,7 +388,7 @@ def plot_states(result: SimResult, path: Path, env: int = 0, title: str = "") ->
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if title:
-        fig.suptitle(title, fontsize=9)
+        fig.suptitle(title, fontsize=_fs(9))
     return _finish(fig, path)
 
 
@@ -292,8 +402,9 @@ FIGURES = (*_TRACKED, "fig7_W3", *_COMPANIONS)  # what paper_figures writes, in 
 _BY_COST = ("states", "control_surfaces", "fig7_W3", "approximation", "tracking_errors", *_TRACKED)
 
 
-def _figure(name: str, result: SimResult, path: Path, env: int, title: str) -> Path:
-    """Draw figure ``name`` (one of :data:`FIGURES`) of ``result`` for environment ``env`` into ``path``."""
+def _figure(name: str, result: SimResult, path: Path, env: int, title: str | None) -> Path:
+    """Draw figure ``name`` (one of :data:`FIGURES`) of ``result`` for environment ``env`` into ``path``; ``title``
+    None: no titles."""
     if name in _TRACKED:
         return _tracking(result, _TRACKED[name], env, path, title)
     if name == "fig7_W3":
@@ -301,15 +412,15 @@ def _figure(name: str, result: SimResult, path: Path, env: int, title: str) -> P
     return _COMPANIONS[name](result, path, env, title)
 
 
-def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "", fmt: str = "png"
-                  ) -> dict[str, Path]:
-    """The paper's Figs. 1-7 and companions for environment ``env``, as ``fmt`` files (png, pdf, svg); returns
-    {name: path}.
+def paper_figures(result: SimResult, out_dir: Path, env: int = 0, title: str = "", fmt: str = "png",
+                  style: FigureStyle = FigureStyle()) -> dict[str, Path]:
+    """The paper's Figs. 1-7 and companions for environment ``env``, as ``fmt`` files (:data:`FORMATS`: png, pdf,
+    svg, eps) in ``style``; returns {name: path}.
 
     fig1_gamma, fig2_p, fig3_alpha, fig4_beta, fig5_q, fig6_r, fig7_W3 (paper numbering), and
     fig_mu, tracking_errors, approximation (N_i against the true Delta_i), control_surfaces, states.
     """
-    return write_figures([FigureJob(result, out_dir, title, env, fmt)])[0]
+    return write_figures([FigureJob(result, out_dir, title, env, fmt, style)])[0]
 
 
 class FigureJob(NamedTuple):
@@ -320,6 +431,7 @@ class FigureJob(NamedTuple):
     title: str = ""
     env: int = 0
     fmt: str = "png"
+    style: FigureStyle = FigureStyle()
 
 
 def write_figures(jobs: Sequence[FigureJob], processes: int = 1) -> list[dict[str, Path]]:
@@ -333,6 +445,8 @@ def write_figures(jobs: Sequence[FigureJob], processes: int = 1) -> list[dict[st
     an error in a figure is raised here, and the figures not yet started are dropped. Elsewhere, or with one
     process, they are drawn here, job by job in the order of :data:`FIGURES`."""
     for job in jobs:
+        if job.fmt not in FORMATS:
+            raise ConfigError("format", job.fmt, f"one of {', '.join(FORMATS)}")
         job.out_dir.mkdir(parents=True, exist_ok=True)
     processes = min(processes, len(jobs) * len(FIGURES))
     if processes <= 1 or sys.platform != "linux":
@@ -354,7 +468,9 @@ def _draw(task: tuple[int, str], jobs: Sequence[FigureJob]) -> Path:
     """Figure ``task`` = (job index, figure name) of ``jobs``."""
     j, name = task
     job = jobs[j]
-    return _figure(name, job.result, job.out_dir / f"{name}.{job.fmt}", job.env, job.title)
+    with plt.style.context(job.style.rc()):
+        return _figure(name, job.result, job.out_dir / f"{name}.{job.fmt}", job.env,
+                       job.title if job.style.titles else None)
 
 
 def available_processes(setting: int = 0) -> int:
@@ -395,10 +511,10 @@ def plot_comparison(groups: dict[str, dict[str, np.ndarray]], metrics: list[str]
         ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], orientation="horizontal",
                    tick_labels=names)  # the shared axis shows them on the first panel only
         ax.xaxis.set_major_locator(MaxNLocator(4))
-        ax.set_title(m, fontsize=9)
-        ax.tick_params(axis="both", labelsize=8)
+        ax.set_title(m, fontsize=_fs(9))
+        ax.tick_params(axis="both", labelsize=_fs(8))
         ax.grid(alpha=0.3)
     axes[0][0].invert_yaxis()  # shared: the first group on top in every panel
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=_fs(10))
     return _finish(fig, path)
