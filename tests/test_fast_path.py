@@ -38,9 +38,9 @@ def test_compiled_path_equals_eager_path(tmp_path, monkeypatch) -> None:
     """Both compiled periods (with the telemetry a logged run needs, and without) against the eager loop; other
     seeds and parameter values reuse the compiled period, and another process loads it from disk.
 
-    The logged run has faults and disturbances: its host rebinds the period's tensors every period (the moment
-    disturbance) and at the faults' onset (surface effectiveness and bias), and writes the sensor-noise time in place,
-    and it flies the eager trajectory (float64) with the guards checked in full on its first two periods only. (One
+    The logged run has faults and disturbances: its inputs change every period (the moment disturbance, the
+    sensor-noise time) and at the faults' onset (surface effectiveness and bias), and it flies the
+    eager trajectory (float64) with the guards checked in full on its first two periods only. (One
     compile for both claims: each compile is a minute or more of the suite.)"""
     from hsuav_torch._lowering import PrecompiledStep
 

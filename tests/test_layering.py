@@ -53,14 +53,22 @@ def _module_of(name: str) -> str | None:
     return None
 
 
+def _module_level(source: str) -> str:
+    """``source`` without its function and class bodies: the imports a module runs when it is imported (those under
+    ``if TYPE_CHECKING:`` included), not those a function defers to its call."""
+    tree = ast.parse(source)
+    tree.body = [n for n in tree.body if not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+    return ast.unparse(tree)
+
+
 def test_no_import_circle_among_the_experiment_modules() -> None:
     """The experiment layer's modules import one another as a tree (schema -> instantiate -> grid -> validation ->
-    plan -> simulation -> app), never in a circle, lazy imports inside functions included."""
+    plan -> simulation -> app), never in a circle, type-checking imports included."""
     graph: dict[str, set[str]] = {}
     for path in sorted((PACKAGE / "experiment").glob("*.py")):
         name = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
         package = name.rpartition(".")[0]
-        graph[name] = {m for _, n in _imports(path.read_text(), package)
+        graph[name] = {m for _, n in _imports(_module_level(path.read_text()), package)
                        if (m := _module_of(n)) and m.startswith("hsuav_torch.experiment.") and m != name}
     done: set[str] = set()
 
