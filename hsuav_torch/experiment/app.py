@@ -3,7 +3,7 @@
 Config groups live in ``hsuav_torch/conf/`` (``conf/`` at the top of the repository links to it; a wheel ships
 them as package data); the schema is :class:`hsuav_torch.experiment.config.ExperimentConfig`,
 registered in Hydra's ConfigStore as ``base_config``, so unknown keys and wrong types fail at
-composition and out-of-range values fail in :func:`hsuav_torch.experiment.config.validate`, before any
+composition and out-of-range values fail in :func:`hsuav_torch.experiment.validation.validate`, before any
 simulation starts, with the key named.
 """
 
