@@ -170,9 +170,16 @@ def test_help_explains_the_app_and_its_config_groups() -> None:
     assert proc.returncode == 0
     text = proc.stdout
     assert text.startswith("hsuav-run: dynamic surface backstepping control")
-    for line in ("approximator  the approximator of every backstepping step", "ablation: e_mod, euler",
+    for line in ("approximator  the approximator of every backstepping step", "none (default), e_mod, euler",
                  "hsuav-plot runs/<date>/<time>"):
         assert line in text, line
+    # every option of every group, read from the config groups: a new approximator's file is listed at once
+    options = " ".join(text.split("== Config groups ==")[1].split("Examples:")[0].split())
+    for group in (ROOT / "hsuav_torch" / "conf").iterdir():
+        if group.is_dir() and group.name != "hydra":
+            for option in group.glob("*.yaml"):
+                assert option.stem in re.findall(r"\w+", options), (group.name, option.stem)
+    assert "mlp (default), bias," in options
     assert "== Config ==" not in text and "k_vi" not in text  # no dump of the whole config
 
 

@@ -28,11 +28,14 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [sim.device, sim.progress]
+        exclude_keys: [sim.device, sim.progress, sim.progress_interval_s]
   callbacks:
     # Ctrl-C / SIGTERM on a sweep: every job stops after its current period and writes its partial results.
     sweep_interrupt:
       _target_: hsuav_torch.experiment.callbacks.SweepInterrupt
+    # At a sweep's end: a warning when jobs come out identical to round-off (metrics.json's warnings, the log).
+    sweep_warnings:
+      _target_: hsuav_torch.experiment.callbacks.SweepWarnings
   help:
     app_name: hsuav-run
     header: |-
@@ -55,22 +58,30 @@ hydra:
 
       Usage: hsuav-run [group=option ...] [key=value ...]     (a sweep: -m and comma-separated values)
 
-      == Config groups ==
-        approximator  the approximator of every backstepping step: mlp (default), rbf, rbf_full, none
-        scenario      the commands: manoeuvre (attitude mode, default), envelope (attitude, alpha 1.5-3.0 deg),
-                      paper (flight-path, gamma ramp), turn, climb_turn (climb and banked turn at once)
-        uncertainty   per-environment parameter uncertainty: none (default), moderate (+-20 % aero, +-10 % mass),
-                      structured (derivative errors, alpha nonlinearities, control loss with alpha, c.g. shift)
-        experiment    presets of several groups: envelope (take-off vehicle, envelope scenario, structured)
-        vehicle       the preset: light (default), takeoff, light_cg_at_mrc
-        controller    gains and filters: paper (k2 = 11, k3 = 13, tau2 = tau3 = 0.02 s)
-        ablation      switch one mechanism off or change it: none, no_robust, no_sigma, e_mod, slow_filters, ...
-        faults        actuator faults, sensor errors, disturbances: none, loe30_left, stuck_rudder, gust, ...
-        actuator      surface lag, position and rate limits: default
-        sim           batch size, duration, step, dtype, device, logging rate, compile: default
-        logger        what a run writes besides metrics.json: tensorboard (default), none
-
-      Options of each group:
-      $APP_CONFIG_GROUPS
+      == Config groups ==  (each option is a file, hsuav_torch/conf/<group>/<option>.yaml, whose comment says what it is)
+        approximator  the approximator of every backstepping step:
+                      ${hsuav_options:approximator}
+        scenario      the commands, in attitude or flight-path mode:
+                      ${hsuav_options:scenario}
+        uncertainty   per-environment parameter uncertainty:
+                      ${hsuav_options:uncertainty}
+        experiment    presets of several groups at once:
+                      ${hsuav_options:experiment}
+        vehicle       the vehicle preset:
+                      ${hsuav_options:vehicle}
+        controller    gains and filters:
+                      ${hsuav_options:controller}
+        ablation      switch one mechanism off or change it:
+                      ${hsuav_options:ablation}
+        faults        actuator faults, sensor errors, disturbances:
+                      ${hsuav_options:faults}
+        actuator      surface lag, position and rate limits:
+                      ${hsuav_options:actuator}
+        sim           batch size, duration, step, dtype, device, logging rate, compile:
+                      ${hsuav_options:sim}
+        logger        what a run writes besides metrics.json:
+                      ${hsuav_options:logger}
+        tune          an Optuna study of the gains (+tune=gains, docs/tuning.md):
+                      ${hsuav_options:tune}
 
       ${hydra.help.footer}

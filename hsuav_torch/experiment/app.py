@@ -14,6 +14,7 @@ import math
 import pickle
 import signal
 import sys
+import textwrap
 import threading
 import traceback
 from pathlib import Path
@@ -36,8 +37,10 @@ from . import objective
 from .callbacks import stop_marker
 from .figures import FigureJob, available_processes, figure_options, write_figures
 from .outputs import prepare_run_dir, write_atomic, write_json
+from .progress import progress_reporter
 from .provenance import provenance
 from .report import summarize
+from .run_warnings import identical_points, nominal_trim, roundoff_metrics, short_run
 from .tensorboard import TensorBoardLogger
 from .trajectory import save_trajectory
 from .tuning import AnyEvent, Pruner, Study, check_dependencies, sweep_study
@@ -47,6 +50,26 @@ __all__ = ["main", "hydra_main", "run_experiment", "write_outputs", "StopOnSigna
 log = logging.getLogger(__name__)
 CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")  # hsuav_torch/conf: package data, in a wheel too
 ConfigStore.instance().store(name="base_config", node=ExperimentConfig)
+
+
+def _group_options(group: str) -> str:
+    """``${hsuav_options:<group>}`` in ``hsuav-run --help``: the options of config group ``group`` as Hydra finds
+    them (every file of the group, a user's search path included), the one chosen first, so that the help never
+    lags behind the config groups. Wrapped to the help's columns, continued under its descriptions."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    options = sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+    chosen = HydraConfig.get().runtime.choices.get(group) if HydraConfig.initialized() else None
+    overridden = HydraConfig.initialized() and any(
+        str(o).lstrip("+~").partition("=")[0] == group for o in HydraConfig.get().overrides.task)
+    if chosen in options:
+        options.remove(chosen)
+        options.insert(0, f"{chosen} ({'chosen' if overridden else 'default'})")
+    return textwrap.fill(", ".join(options), width=120, initial_indent=" " * 16, subsequent_indent=" " * 16,
+                         break_on_hyphens=False).lstrip()
+
+
+OmegaConf.register_new_resolver("hsuav_options", _group_options, replace=True)
 
 
 def _hparams(cfg: ExperimentConfig) -> dict:
@@ -90,15 +113,15 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     torch.manual_seed(cfg.seed)
     resolved = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
     write_json(out_dir / "config_resolved.json", resolved)
-    progress, bar = None, None
     duration = plan.duration
-    if cfg.sim.progress and sys.stderr.isatty():
-        bar = _progress_bar(duration)
-
-        def progress(frac: float) -> None:
-            bar.n = round(frac * duration, 3)
-            bar.refresh()
-
+    progress = progress_reporter(cfg.sim.progress, cfg.sim.progress_interval_s, duration, plan.batch_size / cfg.sim.dt,
+                                 log, _multirun_job())
+    # said before the run, so that a sweep of runs that end before their first command can be stopped at once
+    warnings = short_run(plan.scenario, nominal_trim(cfg.vehicle.preset, cfg.vehicle.aero_corrections, plan.mach,
+                                                     plan.altitude), duration, cfg.controller.dt, cfg.faults,
+                         cfg.scenario.duration)
+    for message in warnings:
+        log.warning(message)
     # TensorBoard is written while the run goes (flushed every logger.flush_s of wall time), not at its end: one
     # TensorBoard run per grid point (tensorboard/<point label>), or tensorboard/ itself without a grid.
     grid = plan.grid
@@ -117,11 +140,12 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
                           on_screen=pruner.bound.set_feasible if pruner is not None else None)
     except BaseException:
         for tb in loggers.values():
+            tb.log_hparams_end(None)
             tb.close()
         raise
-    if bar is not None:
-        progress(result.info["t_end_s"] / duration)
-        bar.close()
+    if progress is not None:
+        progress.close(result.info["t_end_s"] / duration)
+    result.info["warnings"] = warnings
     # stopped by the pruning (not by a signal, and before its end): the value is the pruning's bound
     if (pruner is not None and pruner.pruned is not None and result.partial
             and not (stop is not None and stop.is_set())):
@@ -165,16 +189,12 @@ def _join_study(cfg: ExperimentConfig, study: Study | None, plan):
     return trial, Pruner(plan, best)
 
 
-def _progress_bar(duration: float):
-    """A tqdm bar over the simulated time (s); in a multirun one line per job, labelled with its overrides."""
-    from tqdm.auto import tqdm
-
-    desc, position = "simulating", None
+def _multirun_job() -> tuple[int, str] | None:
+    """(number, override dirname) of this job in a multirun, which labels its progress; None outside one."""
     if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
         job = HydraConfig.get().job
-        desc, position = f"job {job.num} {job.override_dirname}"[:60], job.num
-    return tqdm(total=duration, desc=desc, unit="s", position=position, leave=True, mininterval=0.5,
-                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
+        return job.num, job.override_dirname
+    return None
 
 
 def _tensorboard_loggers(cfg: ExperimentConfig, out_dir: Path, grid: ParameterGrid | None
@@ -186,9 +206,15 @@ def _tensorboard_loggers(cfg: ExperimentConfig, out_dir: Path, grid: ParameterGr
 
 def _tensorboard_logger(cfg: ExperimentConfig, out_dir: Path, grid: ParameterGrid | None, g: int | None
                         ) -> TensorBoardLogger:
-    """The logger of the run (``g`` None) or of its grid point ``g``."""
+    """The logger of the run (``g`` None) or of its grid point ``g``, with the HParams records of its start (the
+    configuration of the run or of the point) on disk."""
     path = out_dir / "tensorboard" if g is None else out_dir / "tensorboard" / grid.label(g)
-    return TensorBoardLogger(path, cfg.logger.flush_s, cfg.logger.weight_elements)
+    tb = TensorBoardLogger(path, cfg.logger.flush_s, cfg.logger.weight_elements)
+    hp = _hparams(cfg if g is None else point_config(cfg, grid.points[g]))
+    if g is not None:
+        hp.update({k: grid.points[g][k] for k in grid.keys}, grid_point=grid.label(g))
+    tb.log_hparams_start(hp)
+    return tb
 
 
 def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_dir: Path,
@@ -217,6 +243,12 @@ def write_outputs(cfg: ExperimentConfig, result: SimResult, resolved: dict, out_
                      **summarize(res, grid.batch_size), "objective": _objective(cfg, res, None)}
             parts.append((g, point_config(cfg, grid.points[g]), res, point, out_dir / "figures" / grid.label(g)))
         summary["grid"] = {"keys": list(grid.keys), "batch_size": grid.batch_size, "points": [p[3] for p in parts]}
+    found = roundoff_metrics(summary, cfg.objective.channels, cfg.sim.dtype)
+    if grid is not None:
+        found += identical_points(summary["grid"]["points"], cfg.sim.dtype)
+    for message in found:
+        log.warning(message)
+    summary["warnings"] = list(result.info.get("warnings", ())) + found
     write_json(out_dir / "metrics.json", summary)
     if cfg.logger.trajectory and result.time.numel():
         title = (f"{cfg.scenario.name}, approximator={cfg.approximator.name}, B={len(result.info['env_ids'])}, "
@@ -249,7 +281,8 @@ def _objective(cfg: ExperimentConfig, result: SimResult, pruned: dict | None) ->
 def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, figs: dict,
                        tb: TensorBoardLogger | None, out_dir: Path, grid: ParameterGrid | None, g: int | None) -> None:
     """The end-of-run TensorBoard events of a run (or of grid point ``g``, with ``cfg`` its point's config): the
-    samples if they were not streamed (``tb`` None), W histograms, the summary text, HParams and the figures."""
+    samples if they were not streamed (``tb`` None), W histograms, the summary text, the HParams metrics and status,
+    and the figures."""
     if tb is None:
         tb = _tensorboard_logger(cfg, out_dir, grid, g)
         tb.log_signals(result)
@@ -257,10 +290,7 @@ def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, 
         if result.time.numel():
             tb.log_histograms(result, cfg.logger.histograms)
         tb.log_summary(summary)
-        hp = _hparams(cfg)
-        if grid is not None:
-            hp.update({k: grid.points[g][k] for k in grid.keys}, grid_point=grid.label(g))
-        tb.log_hparams(hp, summary)
+        tb.log_hparams_end(summary)
         for tag, path in figs.items():
             tb.log_figure_png(tag, path)
     finally:

@@ -11,15 +11,16 @@ from typing import Mapping, Sequence
 
 import torch
 from tensorboard.compat.proto.summary_pb2 import Summary
+from tensorboard.plugins.hparams import api_pb2, metadata, plugin_data_pb2
 from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
-from torch.utils.tensorboard.summary import hparams
 from torch.utils.tensorboard.writer import FileWriter
 
 from ..sim.result import Sample, SimResult, signal_units
+from .config import OBJECTIVE_CHANNELS
 from .event_file import EventFile
 
-__all__ = ["TensorBoardLogger"]
+__all__ = ["TensorBoardLogger", "hparam_metrics"]
 
 _WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
 _BANDS = ("z1", "z2", "z3")  # errors whose spread over the batch is logged as percentiles (deg, deg/s)
@@ -113,6 +114,48 @@ def _fmt(v: float | None) -> str:
     return "n/a" if v is None or not math.isfinite(v) else f"{v:.4g}"
 
 
+# The HParams dashboard's metrics, every one a run may have: TensorBoard takes the list of one run for every run it
+# shows (the experiment record is read from one run only), so the list holds every tracked channel of either
+# controller mode, and a sweep that mixes the modes keeps all its columns.
+_HPARAM_CHANNELS = OBJECTIVE_CHANNELS + ("V",)
+_HPARAM_METRICS = ("hparam/objective", "hparam/n_diverged", "hparam/t_end_s",
+                   *(f"hparam/{c}_{'rms' if c == 'V' else 'rms_deg'}_mean" for c in _HPARAM_CHANNELS),
+                   "hparam/effort_rms_deg_mean")
+
+
+def hparam_metrics(summary: dict) -> dict[str, float]:
+    """The HParams metrics of a run or grid point from its metrics.json content ``summary``: the objective, the
+    number of diverged environments, the simulated time reached (s; short of the duration for a partial run), the
+    mean RMS error of every tracked channel (deg; V in m/s) and the mean control effort (deg)."""
+    metrics = {"hparam/objective": summary["objective"]["value"], "hparam/n_diverged": float(summary["n_diverged"]),
+               "hparam/t_end_s": summary["t_end_s"]}
+    for ch, block in summary["channels"].items():
+        key = "rms" if ch == "V" else "rms_deg"
+        metrics[f"hparam/{ch}_{key}_mean"] = block[key]["mean"]
+    metrics["hparam/effort_rms_deg_mean"] = summary["control"]["effort_rms_deg"]["mean"]
+    return {k: float("nan") if v is None else float(v) for k, v in metrics.items()}
+
+
+def _hparams_summary(tag: str, data: plugin_data_pb2.HParamsPluginData) -> Summary:
+    """A summary of the HParams plugin's record ``data`` under ``tag``."""
+    return Summary(value=[Summary.Value(tag=tag, metadata=metadata.create_summary_metadata(data))])
+
+
+def _hparam_value(info: api_pb2.HParamInfo, start: plugin_data_pb2.SessionStartInfo, name: str, v: object) -> bool:
+    """Set hyper-parameter ``name`` to ``v`` in ``start`` and describe it in ``info``; False for a value of a type
+    HParams cannot show (None, a list)."""
+    if isinstance(v, bool):
+        start.hparams[name].bool_value, kind = v, "DATA_TYPE_BOOL"
+    elif isinstance(v, (int, float)):
+        start.hparams[name].number_value, kind = float(v), "DATA_TYPE_FLOAT64"
+    elif isinstance(v, str):
+        start.hparams[name].string_value, kind = v, "DATA_TYPE_STRING"
+    else:
+        return False
+    info.name, info.type = name, api_pb2.DataType.Value(kind)
+    return True
+
+
 def _varint(n: int) -> bytes:
     """``n`` (>= 0) as a protobuf varint."""
     out = bytearray()
@@ -199,8 +242,9 @@ class TensorBoardLogger:
     together, one chart per output, in the Custom Scalars dashboard) and ``weights/W3`` histograms of environment
     0's adapted tensors (likewise ``V3``, ``W2``, ...), ``weights/<loop>/<tensor>_norm``, ``batch/<error>/p05``,
     ``p50``, ``p95`` percentiles over the Monte-Carlo set, ``figures/<name>`` images, the run's metrics as a text
-    summary and in the HParams dashboard. ``weight_elements=False`` leaves out the per-element traces (and their
-    charts): the adapted tensors then appear as histograms and norms only.
+    summary, and the HParams records: the run's configuration from its start (:meth:`log_hparams_start`), its
+    metrics and status at its end (:meth:`log_hparams_end`). ``weight_elements=False`` leaves out the per-element
+    traces (and their charts): the adapted tensors then appear as histograms and norms only.
     """
 
     def __init__(self, log_dir: Path, flush_s: float = 5.0, weight_elements: bool = True) -> None:
@@ -270,21 +314,41 @@ class TensorBoardLogger:
         head = (f"{summary['n_envs']} environments, {summary['n_diverged']} diverged, "
                 f"{'partial (stopped at t = %.3f s)' % summary['t_end_s'] if summary['partial'] else 'complete'}, "
                 f"{summary['wall_time_s']:.1f} s wall")
-        self.writer.add_text("summary", head + "\n\n" + "\n".join(lines), 0)
+        warnings = "".join(f"\n\n**Warning**: {w}" for w in summary.get("warnings", ()))
+        self.writer.add_text("summary", head + warnings + "\n\n" + "\n".join(lines), 0)
 
-    def log_hparams(self, hp: dict, summary: dict) -> None:
-        """Hyper-parameters and final metrics, for the HParams dashboard of a sweep."""
-        metrics = {"hparam/n_diverged": float(summary["n_diverged"])}
-        for ch, block in summary["channels"].items():
-            key = "rms" if ch == "V" else "rms_deg"
-            metrics[f"hparam/{ch}_{key}_mean"] = block[key]["mean"]
-        metrics["hparam/effort_rms_deg_mean"] = summary["control"]["effort_rms_deg"]["mean"]
-        exp, ssi, sei = hparams({k: v for k, v in hp.items() if isinstance(v, (int, float, str, bool))}, metrics)
-        fw = self.writer._get_file_writer()
-        for s in (exp, ssi, sei):
-            fw.add_summary(s)
-        for k, v in metrics.items():
-            self.writer.add_scalar(k, v, 0)
+    def log_hparams_start(self, hp: dict) -> None:
+        """The HParams records of the run's start, on disk at once: its configuration ``hp`` (name -> bool, number
+        or string; other values are left out), the session's start time, and the experiment, which names the
+        hyper-parameters and every metric :meth:`log_hparams_end` may write. TensorBoard then lists the run with its
+        configuration while it goes."""
+        start = plugin_data_pb2.SessionStartInfo(start_time_secs=time.time())
+        infos = []
+        for name, v in hp.items():
+            info = api_pb2.HParamInfo()
+            if _hparam_value(info, start, name, v):
+                infos.append(info)
+        experiment = api_pb2.Experiment(hparam_infos=infos, time_created_secs=start.start_time_secs,
+                                        metric_infos=[api_pb2.MetricInfo(name=api_pb2.MetricName(tag=m))
+                                                      for m in _HPARAM_METRICS])
+        fw, data = self.writer._get_file_writer(), plugin_data_pb2.HParamsPluginData
+        fw.add_summary(_hparams_summary(metadata.EXPERIMENT_TAG, data(experiment=experiment)))
+        fw.add_summary(_hparams_summary(metadata.SESSION_START_INFO_TAG, data(session_start_info=start)))
+        self.writer.flush()
+
+    def log_hparams_end(self, summary: dict | None) -> None:
+        """The HParams records of the run's end: its metrics (:func:`hparam_metrics` of its metrics.json content
+        ``summary``, as scalars at step 0) and the session's status and end time. The status is success when the run
+        reached its end with an environment that did not diverge; failure when it stopped early (interrupted,
+        pruned) or every environment diverged, and for a run that raised (``summary`` None: no metrics)."""
+        ok = summary is not None and not summary["partial"] and summary["n_diverged"] < summary["n_envs"]
+        if summary is not None:
+            for k, v in hparam_metrics(summary).items():
+                self.writer.add_scalar(k, v, 0)
+        end = plugin_data_pb2.SessionEndInfo(status=api_pb2.Status.Value("STATUS_SUCCESS" if ok else "STATUS_FAILURE"),
+                                             end_time_secs=time.time())
+        self.writer._get_file_writer().add_summary(
+            _hparams_summary(metadata.SESSION_END_INFO_TAG, plugin_data_pb2.HParamsPluginData(session_end_info=end)))
 
     def log_figure_png(self, tag: str, path: Path) -> None:
         """A PNG written by :mod:`.figures`, as the image ``figures/<tag>``: the file's bytes as they are (TensorBoard
