@@ -282,7 +282,7 @@ def _weights(result: SimResult, env_note: str, path: Path, title: str | None) ->
         ax.grid(alpha=0.3)
         if np.abs(column).max() < 1e-12:
             ax.set_ylim(-1.0, 1.0)  # autoscaled, the round-off would fill the panel like a signal
-            ax.text(0.5, 0.5, f"numerically zero (|Ŵ3| < {max(np.abs(column).max(), 1e-300):.1g}): output {name} "
+            ax.text(0.5, 0.62, f"numerically zero (|Ŵ3| < {max(np.abs(column).max(), 1e-300):.1g}): output {name} "
                     "not excited", ha="center", transform=ax.transAxes, fontsize=_fs(8))
     for ax in axes[:-1]:
         ax.tick_params(labelbottom=False)
