@@ -23,7 +23,8 @@ hydra:
       hsuav-analyze: the winged-cone's open-loop modes. Trims and linearises the vehicle (torch.func.jacfwd),
       classifies short period, phugoid, height mode, Dutch roll, roll subsidence and spiral by participation
       factors, at one condition, over uncertainty samples and over a sweep (root locus). Writes modes.md,
-      modes.json, linear_model.npz and figures/ to the run directory and prints modes.md.
+      modes.json, linear_model.npz (12 states), linear_model_reduced.npz (the 9 of the tables) and figures/
+      (root_locus.png; real_parts.png with a sweep) to the run directory and prints modes.md.
     footer: |-
       Examples:
         hsuav-analyze                                         nominal light vehicle, Mach 15, 33,528 m, sweep over Mach
