@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 # elsewhere a CPU-only machine can use: make TORCH_INSTALL="torch --index-url https://download.pytorch.org/whl/cpu"
 TORCH_INSTALL ?= torch==2.13.0
 
-.PHONY: run test results clean
+.PHONY: run test results benchmark clean
 
 $(VENV)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -88,6 +88,15 @@ results: $(VENV)/.installed
 	    hydra.run.dir=$(RESULTS_RUNS)/figures/envelope
 	for s in paper turn climb_turn envelope; do rm -rf $(RESULTS_FIGURES)/$$s && mkdir -p $(RESULTS_FIGURES)/$$s && \
 	    cp $(RESULTS_RUNS)/figures/$$s/figures/*.png $(RESULTS_RUNS)/figures/$$s/metrics.json $(RESULTS_FIGURES)/$$s/; done
+
+# `make benchmark`: docs/benchmark.md and docs/figures/benchmark/ from the cases of conf/benchmark.yaml (hsuav-bench).
+# Finished jobs under $(BENCH_RUNS) are kept: run again after an interruption, only the rest is flown. A smoke test:
+# make benchmark BENCH_ARGS="seeds=[0,1] batch_size=1 duration_s=0.1" BENCH_RUNS=/tmp/b BENCH_DOCS=/tmp/b.md
+BENCH_RUNS ?= runs/benchmark
+BENCH_DOCS ?= docs/benchmark.md
+BENCH_ARGS ?=
+benchmark: $(VENV)/.installed
+	$(PY) -m hsuav_torch.experiment.benchmark --out $(BENCH_RUNS) --docs $(BENCH_DOCS) $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) runs
