@@ -101,7 +101,7 @@ class ConcurrentRBF(RBF):
             ) -> dict[str, Tensor]:
         W, Hs, Hd, Hn = weights["W"], weights["Hs"], weights["Hd"], weights["Hn"]
         S, zr = self.basis(X), z.unsqueeze(1)  # [B, n_c], [B, 1, n_out]
-        u = (self.output(weights, X) + self.robust(weights, X, z)).unsqueeze(1)  # N + v of this period
+        u = (torch.einsum("bc,bco->bo", S, W) + self.robust(weights, X, z)).unsqueeze(1)  # N + v of this period
         # The previous period's pair: its regressor and Delta_hat from the error's change over the period.
         delta_hat = (zr - weights["z_prev"]) / dt + self.error_gain * weights["z_prev"] + weights["u_prev"]
         s_new = weights["S_prev"]
