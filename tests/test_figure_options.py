@@ -17,13 +17,17 @@ from hsuav_torch.experiment.trajectory import save_trajectory
 from hsuav_torch.sim.result import SimResult
 
 
-@pytest.fixture(scope="module")
-def tiny() -> SimResult:
-    """Two environments for 0.1 s, logged every 0.05 s: the cheapest result that draws every figure."""
+def _tiny_config() -> H.ExperimentConfig:
     cfg = H.ExperimentConfig()
     cfg.sim.duration, cfg.sim.batch_size, cfg.sim.log_dt = 0.1, 2, 0.05
     cfg.uncertainty.ranges = {"aero": 0.2}
-    return H.simulate(cfg)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def tiny() -> SimResult:
+    """Two environments for 0.1 s, logged every 0.05 s: the cheapest result that draws every figure."""
+    return H.simulate(_tiny_config())
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -117,3 +121,19 @@ def test_bad_options_name_their_key(tmp_path: Path, capsys) -> None:
     logger.figure_format, logger.figure_style = "pdf", "nope"
     with pytest.raises(H.ConfigError, match="logger.figure_style"):
         figure_options(logger)
+
+
+def test_a_run_writes_its_figures_as_its_logger_config_says(tiny, tmp_path: Path) -> None:
+    """logger.figure_format=pdf: the run's figures are PDF files, and its TensorBoard events (which show PNG images
+    only) are written all the same."""
+    from omegaconf import OmegaConf
+
+    from hsuav_torch.experiment.app import write_outputs
+
+    cfg = _tiny_config()
+    cfg.logger.figure_format, cfg.logger.figure_titles, cfg.logger.figure_processes = "pdf", False, 1
+    write_outputs(cfg, tiny, OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True), tmp_path)
+    files = sorted((tmp_path / "figures").iterdir())
+    assert [p.stem for p in files] == sorted(figures.FIGURES) and all(p.suffix == ".pdf" for p in files)
+    assert all(p.read_bytes().startswith(b"%PDF") for p in files)
+    assert any((tmp_path / "tensorboard").iterdir())

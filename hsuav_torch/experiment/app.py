@@ -292,7 +292,8 @@ def _write_tensorboard(cfg: ExperimentConfig, result: SimResult, summary: dict, 
         tb.log_summary(summary)
         tb.log_hparams_end(summary)
         for tag, path in figs.items():
-            tb.log_figure_png(tag, path)
+            if path.suffix == ".png":  # TensorBoard shows PNG images; vector figures (logger.figure_format) stay files
+                tb.log_figure_png(tag, path)
     finally:
         tb.close()
 
