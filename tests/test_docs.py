@@ -4,7 +4,8 @@ to a repository file, in the docs, docstrings, comments and configs, names a fil
 Scanned: every file ``git ls-files`` lists that reads as UTF-8 text. A path is a token with a directory part whose
 first part is one of the repository's top-level directories (``docs/plant.md``, ``hsuav_torch/vehicle/aero.py``,
 globs allowed), or anything under ``shared/`` (a folder outside the repository); a bare Markdown file name must be
-a tracked file's name or a report the package writes (a quoted literal of that name in its source). Markdown links
+a tracked file's name. A Markdown report the package writes (a quoted literal of its path or name in the package's
+source, e.g. the modes report or the benchmark's page) is an output, not a missing file. Markdown links
 ``[text](target)`` resolve from the linking file's folder. An anchor after a Markdown path must match one of that
 file's headings, slugged as GitHub does.
 """
@@ -28,7 +29,11 @@ HEADING = re.compile(r"^#{1,6}\s+(.*?)\s*#*\s*$")
 
 @lru_cache(maxsize=1)
 def tracked() -> tuple[str, ...]:
-    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    """The repository's files (``git ls-files``); the tests skip outside a git checkout (an unpacked sdist)."""
+    try:
+        out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout: no list of the repository's files")
     return tuple(out.split("\n")[:-1])
 
 
@@ -69,11 +74,12 @@ def anchors(path: Path) -> frozenset[str]:
 
 @lru_cache(maxsize=1)
 def written_reports() -> frozenset[str]:
-    """Names of the ``.md`` files the package writes (outputs of a run, not files of the repository)."""
+    """The ``.md`` files the package writes (``"modes.md"``, ``Path("docs/<report>.md")``: outputs of a command, not
+    files of the repository), as the quoted literals of its source name them."""
     names = set()
     for name, text in texts().items():
         if name.startswith("hsuav_torch/") and name.endswith(".py"):
-            names.update(re.findall(r"[\"']([\w.-]+\.md)[\"']", text))
+            names.update(re.findall(r"[\"']([\w./-]+\.md)[\"']", text))
     return frozenset(names)
 
 
@@ -101,7 +107,7 @@ def test_no_citation_of_the_outside_design_notes() -> None:
 def test_paths_and_links_name_files_of_the_repository() -> None:
     files = tracked()
     tops = frozenset(n.split("/")[0] for n in files if "/" in n) | {"conf", "shared"}
-    basenames = {n.rsplit("/", 1)[-1] for n in files} | written_reports()
+    basenames = {n.rsplit("/", 1)[-1] for n in (*files, *written_reports())}
     problems = []
     for name, text in texts().items():
         here = (ROOT / name).parent
@@ -119,6 +125,8 @@ def test_paths_and_links_name_files_of_the_repository() -> None:
             for m in PATH.finditer(line):
                 target, anchor = m.group(1), (m.group(2) or "#")[1:] or None
                 first = target.lstrip("./").split("/")[0]
+                if target in written_reports():
+                    continue
                 if "/" in target and (first in tops or target.startswith("../")):
                     why = missing(target, anchor, here)
                 elif "/" not in target and target.endswith(".md") and target not in basenames:
