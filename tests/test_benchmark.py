@@ -72,9 +72,10 @@ def test_config_errors_name_the_key():
 def test_resume_flies_only_what_is_missing(flown):
     cfg, out, first, resumed, messages = flown
     every = [j.key for j in bench.jobs(cfg)] + [f"tiny/ideal/{a}" for a in ("bias", "rbf")]
+    every.append("tiny/feasibility/margin_1")  # the re-screen at the other report margin
     assert first == every[:1]
     assert resumed["kept"] == first and resumed["flown"] == every[1:]
-    assert any("1 of 5 jobs already finished" in m for m in messages)
+    assert any("1 of 6 jobs already finished" in m for m in messages)
     assert not (out / ".tmp-leftover").exists() and not list(out.glob(".tmp-*"))
     for key in every[:3]:
         assert (out / key / "metrics.json").exists() and (out / key / ".hydra" / "overrides.yaml").exists()
@@ -84,7 +85,7 @@ def test_resume_flies_only_what_is_missing(flown):
 
     shutil.rmtree(victim)
     again = bench.fly(cfg, out, log=lambda s: None)
-    assert again["flown"] == [every[1]] and len(again["kept"]) == 4
+    assert again["flown"] == [every[1]] and len(again["kept"]) == 5
 
 
 def test_failed_job_leaves_nothing(tmp_path):
@@ -105,6 +106,7 @@ def test_smoke_report(flown, tmp_path):
         assert f"| {arch} | loop3 |" in text  # eps* rows
     assert "ranks first on alpha_rms_deg" in text
     assert "Long case, default gains" in text
+    assert "At a feasibility margin of 1° instead of 3°: 2 of 2 vehicles feasible" in text
     assert (tmp_path / "docs" / "figures" / "tiny_noise_off.png").stat().st_size > 0
     assert "cores" in text and "commit" in text
     # the matched RBF flew other gains than the default one
@@ -170,6 +172,20 @@ def test_leaderboard_and_statement_on_constructed_numbers():
     flat = [r for r in matched_runs if r["overrides"]["approximator"] in ("bias", "rbf")]
     text = report.case_statement({"default": report.leaderboard(_table(flat), "bias")}, "alpha_rms_deg", "bias")
     assert "is not significant after Holm's correction: none beats bias" in text
+
+
+def test_other_margin_counts_other_vehicles():
+    """The same flights at another margin: a vehicle the re-screen finds infeasible leaves the statistics and its
+    divergence is no controller failure."""
+    runs = [_run("bias", 0, [1.0, 2.0, 3.0], [5.0] * 3), _run("rbf", 0, [1.0, 1.0, 9.0], [5.0] * 3)]
+    runs[1]["metrics"]["per_env"]["diverged"] = [0, 0, 1]
+    at_flown = report.leaderboard(_table(runs), "bias")
+    assert {r["arch"]: (r["failures"], r["feasible"]) for r in at_flown} == {"bias": (0, 3), "rbf": (1, 3)}
+    moved = report.with_feasibility(runs, {("0", 2): False})
+    board = report.leaderboard(_table(moved), "bias")
+    assert {r["arch"]: (r["failures"], r["feasible"]) for r in board} == {"bias": (0, 2), "rbf": (0, 2)}
+    assert {r["arch"]: r["means"]["alpha_rms_deg"] for r in board} == {"bias": 1.5, "rbf": 1.0}
+    assert runs[0]["metrics"]["per_env"]["feasible"] == [1] * 3  # the runs themselves untouched
 
 
 def test_pareto_front():

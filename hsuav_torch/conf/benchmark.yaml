@@ -10,9 +10,11 @@ dtype: float64
 compile: true        # sim.compile: one compiled period per architecture, reused by every case (same structure)
 log_dt: 0.02         # s, sim.log_dt: the logged Lyapunov value the ultimate-bound fit reads
 # sim.feasibility.margin_deg: the surface travel a trim must leave for the transients (3 deg, the package's default,
-# sim.feasibility in hsuav_torch/experiment/config.py). docs/benchmark.md counts, at each of report_margins_deg, the
-# vehicles the screen keeps: only the margin flown is screened by the runs themselves.
+# sim.feasibility in hsuav_torch/experiment/config.py). The flights do not depend on it (infeasible vehicles are
+# flown and left out of the statistics), so docs/benchmark.md re-screens the same vehicles at report_margins_deg and
+# states each case's conclusion again with the vehicles that margin keeps.
 margin_deg: 3.0
+report_margins_deg: [1.0, 3.0]
 # Baselines: flown in every ranking's table; `reference` is the one the paired differences are taken against.
 baselines: [none, bias]
 reference: bias
@@ -21,7 +23,8 @@ exclude: []
 # The noise factor: each case is flown without and with sensor noise. Both settings give the faults block the same
 # structure (a sensor-noise table), so that one compiled period serves both: "off" is that table at zero.
 noise:
-  "off": ["faults=sensor", "faults.sensor_noise={alpha:0.0,beta:0.0,mu:0.0,p:0.0,q:0.0,r:0.0}", faults.sensor_bias.alpha=0.0]
+  "off": ["faults=sensor", "faults.sensor_noise={alpha:0.0,beta:0.0,mu:0.0,p:0.0,q:0.0,r:0.0}",
+          faults.sensor_bias.alpha=0.0]
   "on": ["faults=sensor", faults.sensor_bias.alpha=0.0]
 # Pre-declared primary metrics (compare's metrics.json names), the first ranks the leaderboard (lower is better).
 # The tracking metric is the case's `tracking` key (alpha_rms_deg in attitude mode, gamma_rms_deg in flight-path).

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
 import shutil
 import sys
@@ -39,7 +40,8 @@ import yaml
 from ..errors import ConfigError, HsuavError
 
 __all__ = ["Case", "Ranking", "BenchmarkConfig", "Job", "DEFAULT_CONFIG", "RANKING_KINDS", "load_config",
-           "architectures", "jobs", "ideal_jobs", "noise_settings", "run_overrides", "compose_run", "fly", "main"]
+           "architectures", "jobs", "ideal_jobs", "margin_jobs", "margin_path", "noise_settings", "run_overrides",
+           "compose_run", "fly", "main"]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "conf" / "benchmark.yaml"
 RANKING_KINDS = ("default", "matched", "overrides")
@@ -86,7 +88,8 @@ class BenchmarkConfig:
     ----------
     seeds : the seeds of every job's grid run; batch_size : environments per seed.
     dtype : ``float64`` or ``float32``; compile : ``sim.compile``; log_dt : s, ``sim.log_dt``.
-    margin_deg : deg, ``sim.feasibility.margin_deg``.
+    margin_deg : deg, ``sim.feasibility.margin_deg``; report_margins_deg : deg, other margins the report
+        re-screens the same vehicles at (the flights do not depend on the margin, only which vehicles count).
     baselines : approximator names flown as baselines; reference : the baseline of the paired differences.
     exclude : registered approximators left out.
     noise : setting name -> Hydra overrides (``off``, ``on``).
@@ -101,6 +104,7 @@ class BenchmarkConfig:
     compile: str
     log_dt: float
     margin_deg: float
+    report_margins_deg: tuple[float, ...]
     baselines: tuple[str, ...]
     reference: str
     exclude: tuple[str, ...]
@@ -126,10 +130,11 @@ class Job:
         return f"{self.case.name}/noise_{self.noise}/{self.ranking.name}/{self.arch}"
 
 
-def _list(key: str, value: Any, kind: type = str) -> tuple:
+def _list(key: str, value: Any, kind: type | tuple[type, ...] = str) -> tuple:
     if not isinstance(value, (list, tuple)) or not all(isinstance(v, kind) and not isinstance(v, bool)
                                                        for v in value):
-        raise ConfigError(key, value, f"a list of {kind.__name__}")
+        what = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+        raise ConfigError(key, value, f"a list of {what}")
     return tuple(value)
 
 
@@ -222,6 +227,8 @@ def load_config(path: Path | str | None = None, changes: Mapping[str, Any] | Non
         seeds=seeds, batch_size=batch, dtype=raw["dtype"], compile=str(raw.get("compile")).lower(),
         log_dt=_number("log_dt", raw.get("log_dt"), positive=False),
         margin_deg=_number("margin_deg", raw.get("margin_deg"), positive=False),
+        report_margins_deg=tuple(_number("report_margins_deg", m, positive=False)
+                                 for m in _list("report_margins_deg", raw.get("report_margins_deg", []), (int, float))),
         baselines=baselines, reference=raw["reference"], exclude=_list("exclude", raw.get("exclude", [])),
         noise={str(k): _list(f"noise.{k}", v) for k, v in noise.items()},
         primary=_list("primary", raw.get("primary")), rankings=rankings,
@@ -241,7 +248,8 @@ def architectures(cfg: BenchmarkConfig) -> list[str]:
     for b in cfg.baselines:
         if not (conf / f"{b}.yaml").exists():
             raise ConfigError("baselines", b, f"an approximator config of {conf}")
-    rest = [k for k in APPROXIMATORS if k not in cfg.baselines and k not in cfg.exclude and (conf / f"{k}.yaml").exists()]
+    rest = [k for k in APPROXIMATORS
+            if k not in cfg.baselines and k not in cfg.exclude and (conf / f"{k}.yaml").exists()]
     return [*cfg.baselines, *rest]
 
 
@@ -265,22 +273,35 @@ def ideal_jobs(cfg: BenchmarkConfig) -> list[tuple[Case, str]]:
     return [(case, arch) for case in cfg.cases if case.ideal for arch in architectures(cfg)]
 
 
+def margin_jobs(cfg: BenchmarkConfig) -> list[tuple[Case, float]]:
+    """(case, margin) of every re-screen: each case x every report margin other than the one flown."""
+    return [(case, m) for case in cfg.cases for m in cfg.report_margins_deg if m != cfg.margin_deg]
+
+
+def margin_path(out: Path, case: Case, margin_deg: float) -> Path:
+    """The file of the vehicles' feasibility in ``case`` at another margin."""
+    return out / case.name / "feasibility" / f"margin_{margin_deg:g}.json"
+
+
 def noise_settings(cfg: BenchmarkConfig, case: Case) -> list[str]:
     """The noise settings ``case`` is flown with, in the config's order."""
     return [n for n in cfg.noise if case.noise is None or n in case.noise]
 
 
 def run_overrides(cfg: BenchmarkConfig, case: Case, arch: str, noise: str | None, seeds: Sequence[int] | None = None,
-                  batch_size: int | None = None, duration_s: float | None = None) -> list[str]:
+                  batch_size: int | None = None, duration_s: float | None = None, margin_deg: float | None = None
+                  ) -> list[str]:
     """The Hydra overrides of a run of ``case`` x ``arch`` with noise setting ``noise`` (None: none of the noise
-    overrides), a grid over ``seeds`` (default: the config's; a single seed: ``seed=`` without a grid)."""
+    overrides), a grid over ``seeds`` (default: the config's; a single seed: ``seed=`` without a grid), the batch
+    size, duration and feasibility margin of the config unless given."""
     seeds = list(cfg.seeds if seeds is None else seeds)
     grid = [f"seed={seeds[0]}"] if len(seeds) == 1 else [f"+grid.seed=[{','.join(map(str, seeds))}]"]
     return [f"approximator={arch}", f"uncertainty={case.family}", f"scenario={case.scenario}",
             f"vehicle={case.vehicle}", *case.overrides, *(cfg.noise[noise] if noise is not None else ()),
             f"sim.duration={case.duration_s if duration_s is None else duration_s:g}",
             f"sim.batch_size={cfg.batch_size if batch_size is None else batch_size}", f"sim.dtype={cfg.dtype}",
-            f"sim.compile={cfg.compile}", f"sim.log_dt={cfg.log_dt:g}", f"sim.feasibility.margin_deg={cfg.margin_deg:g}",
+            f"sim.compile={cfg.compile}", f"sim.log_dt={cfg.log_dt:g}",
+            f"sim.feasibility.margin_deg={cfg.margin_deg if margin_deg is None else margin_deg:g}",
             "sim.progress=false", "logger=none", *grid]
 
 
@@ -354,6 +375,32 @@ def _fly_ideal(cfg: BenchmarkConfig, case: Case, arch: str, out: Path) -> dict:
     return record
 
 
+def _screen(cfg: BenchmarkConfig, case: Case, margin_deg: float, out: Path) -> dict:
+    """The feasibility of every vehicle of ``case`` (every seed) at ``margin_deg``: the screen of a run of the
+    nominal controller stopped after its first period (the screen covers the commands of the whole duration); written
+    atomically as ``{"margin_deg", "seed", "env_id", "feasible"}`` (one entry per vehicle)."""
+    import threading
+
+    from .. import simulate
+    from .outputs import write_json
+
+    overrides = [*run_overrides(cfg, case, cfg.baselines[0], next(iter(cfg.noise)), margin_deg=margin_deg),
+                 "sim.compile=false", "sim.log_dt=0"]
+    composed = compose_run(overrides)
+    stop = threading.Event()
+    stop.set()  # one period: only the screen is wanted
+    result = simulate(composed, stop=stop)
+    seeds = cfg.seeds if len(cfg.seeds) > 1 else (composed.seed,)
+    record = {"margin_deg": margin_deg, "overrides": overrides,
+              "seed": [int(s) for s in seeds for _ in range(cfg.batch_size)],  # the grid's batch is point-major
+              "env_id": [int(e) for e in result.info["env_ids"]],
+              "feasible": [bool(f > 0.5) for f in result.metrics["feasible"].tolist()]}
+    path = margin_path(out, case, margin_deg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, record)
+    return record
+
+
 def _clean(out: Path) -> list[Path]:
     """Remove the temporary directories of jobs an interruption left unfinished; returns them."""
     left = sorted(out.glob(f"{_TMP}*")) if out.is_dir() else []
@@ -364,14 +411,17 @@ def _clean(out: Path) -> list[Path]:
 
 def fly(cfg: BenchmarkConfig, out: Path, log: Callable[[str], None] = print,
         on_done: Callable[[str], None] | None = None) -> dict[str, list[str]]:
-    """Fly every job not yet finished under ``out`` (grid runs, then the eps* fits); returns ``{"kept": [...],
-    "flown": [...]}`` (job keys). ``on_done(key)`` is called after each job is in place (a test's interruption)."""
+    """Fly every job not yet finished under ``out`` (grid runs, the eps* fits, the re-screens); returns
+    ``{"kept": [...], "flown": [...]}`` (job keys). ``on_done(key)`` is called after each job is in place (a test's
+    interruption)."""
     out.mkdir(parents=True, exist_ok=True)
     for p in _clean(out):
         log(f"hsuav-bench: removed the unfinished job {p.name}")
     todo = [(j.key, lambda j=j: _fly_job(cfg, j, out), out / j.key / "metrics.json") for j in jobs(cfg)]
     todo += [(f"{c.name}/ideal/{a}", lambda c=c, a=a: _fly_ideal(cfg, c, a, out), out / c.name / "ideal" / f"{a}.json")
              for c, a in ideal_jobs(cfg)]
+    todo += [(f"{c.name}/feasibility/margin_{m:g}", lambda c=c, m=m: _screen(cfg, c, m, out), margin_path(out, c, m))
+             for c, m in margin_jobs(cfg)]
     kept = [key for key, _, done in todo if done.exists()]
     if kept:
         log(f"hsuav-bench: {len(kept)} of {len(todo)} jobs already finished under {out}, kept; flying the other "
@@ -411,6 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--figures", type=Path, default=None, help="its figures (default: figures/benchmark beside it)")
     p.add_argument("changes", nargs="*", help="KEY=VALUE changes of the config, e.g. seeds=[0,1] duration_s=0.2")
     a = p.parse_args(argv)
+    # the runs' own messages (compiles, infeasible vehicles, divergences), as hsuav-run prints them
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     command = "hsuav-bench " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
         cfg = load_config(a.config, _parse_changes(a.changes))

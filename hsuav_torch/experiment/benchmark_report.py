@@ -18,11 +18,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .. import compare
-from .benchmark import BenchmarkConfig, Case, Job, Ranking, architectures, jobs, noise_settings, run_overrides
+from .benchmark import (BenchmarkConfig, Case, Job, Ranking, architectures, jobs, margin_jobs, margin_path,
+                        noise_settings, run_overrides)
 from .outputs import write_atomic
 
-__all__ = ["ALPHA", "ranking_table", "leaderboard", "first_place", "case_statement", "pareto_front", "machine",
-           "write_report"]
+__all__ = ["ALPHA", "with_feasibility", "ranking_table", "leaderboard", "first_place", "case_statement",
+           "pareto_front", "machine", "write_report"]
 
 ALPHA = 0.05  # family-wise error rate of the Holm-corrected comparisons
 
@@ -34,11 +35,27 @@ def _job_dir(out: Path, cfg: BenchmarkConfig, case: Case, noise: str, ranking: R
     return out / Job(case, noise, ranking, arch).key
 
 
-def ranking_table(out: Path, cfg: BenchmarkConfig, case: Case, noise: str, ranking: Ranking) -> dict:
+def with_feasibility(runs: Sequence[dict], feasible: Mapping[tuple[str, int], bool]) -> list[dict]:
+    """Copies of ``runs`` (:func:`hsuav_torch.compare.collect`) whose ``per_env.feasible`` is ``feasible[(seed,
+    environment index)]`` (a vehicle not in it keeps its flag): the same flights counted at another margin."""
+    out = []
+    for r in runs:
+        m = r["metrics"]
+        seed = compare.run_seed(r)
+        ids = m.get("env_ids") or list(range(m["n_envs"]))
+        old = m["per_env"].get("feasible") or [1.0] * m["n_envs"]
+        flags = [float(feasible.get((seed, int(e)), bool(f))) for e, f in zip(ids, old)]
+        out.append({**r, "metrics": {**m, "per_env": {**m["per_env"], "feasible": flags}}})
+    return out
+
+
+def ranking_table(out: Path, cfg: BenchmarkConfig, case: Case, noise: str, ranking: Ranking,
+                  feasible: Mapping[tuple[str, int], bool] | None = None) -> dict:
     """The runs of one case x noise x ranking, aggregated by architecture: ``{"runs", "groups", "paired",
     "family", "metrics", "missing"}`` (compare's :func:`~hsuav_torch.compare.aggregate`,
     :func:`~hsuav_torch.compare.paired_differences` against ``approximator=<reference>`` and
-    :func:`~hsuav_torch.compare.holm_family` over every architecture x the case's primary metrics)."""
+    :func:`~hsuav_torch.compare.holm_family` over every architecture x the case's primary metrics); with
+    ``feasible`` (:func:`with_feasibility`), counted with those vehicles feasible."""
     runs, missing = [], []
     for arch in architectures(cfg):
         d = _job_dir(out, cfg, case, noise, ranking, arch)
@@ -46,6 +63,8 @@ def ranking_table(out: Path, cfg: BenchmarkConfig, case: Case, noise: str, ranki
         runs += found
         if not found:
             missing.append(arch)
+    if feasible is not None:
+        runs = with_feasibility(runs, feasible)
     metrics = [case.tracking, *cfg.primary]
     if not runs:
         return {"runs": [], "groups": {}, "paired": None, "family": {}, "metrics": metrics, "missing": missing}
@@ -219,8 +238,8 @@ def _ideal_markdown(out: Path, cfg: BenchmarkConfig, case: Case, board: Sequence
     """eps*, the eager run's RMS(N - Delta) and the excitation per architecture and step, beside the grid run's
     RMS(N3 - Delta3) / RMS(Delta3)."""
     grid_ratio = {r["arch"]: r["means"].get("n3_error_ratio", math.nan) for r in board}
-    md = ["| architecture | step | fit | ε*/RMS(Δ) | RMS(N−Δ)/RMS(Δ), ε* run | RMS(N3−Δ3)/RMS(Δ3), grid run (noise "
-          "off) | λ_min(mean S Sᵀ), median | RMS(Δ) |", "|---|---|---|---|---|---|---|---|"]
+    md = ["| architecture | step | fit | ε*/RMS(Δ) | RMS(N−Δ)/RMS(Δ), ε* run | RMS(N3−Δ3)/RMS(Δ3), grid run "
+          "(noise off) | λ_min(mean S Sᵀ), median | RMS(Δ) |", "|---|---|---|---|---|---|---|---|"]
     for arch in architectures(cfg):
         f = out / case.name / "ideal" / f"{arch}.json"
         if not f.exists():
@@ -261,6 +280,27 @@ def _long_markdown(table: Mapping[str, Any], reference: str) -> list[str]:
         md.append(f"| {arch} | {len(acc['bound'])}/{sum(acc['valid'])} | "
                   f"{_num(float(np.median(acc['bound'])) if acc['bound'] else math.nan, 3)} | "
                   f"{_num(float(np.median(acc['tail'])) if acc['tail'] else math.nan, 3)} | {' | '.join(omega)} |")
+    return md
+
+
+def _margins_markdown(out: Path, cfg: BenchmarkConfig, case: Case, noise: str) -> list[str]:
+    """The case's conclusion at each other margin of the config: the same flights, the vehicles that margin's screen
+    keeps."""
+    md = []
+    for c, margin in margin_jobs(cfg):
+        f = margin_path(out, c, margin)
+        if c != case or not f.exists():
+            continue
+        rec = json.loads(f.read_text())
+        feasible = {(str(s), int(e)): bool(ok) for s, e, ok in zip(rec["seed"], rec["env_id"], rec["feasible"])}
+        tables = {r.name: ranking_table(out, cfg, case, noise, r, feasible) for r in cfg.rankings}
+        boards = {name: leaderboard(t, cfg.reference) for name, t in tables.items()}
+        default = boards[cfg.rankings[0].name]
+        md += ["", f"At a feasibility margin of {margin:g}° instead of {cfg.margin_deg:g}°: {sum(rec['feasible'])} "
+               f"of {len(rec['feasible'])} vehicles feasible; controller failures / feasible vehicles "
+               f"({cfg.rankings[0].name} gains): "
+               + ", ".join(f"{r['arch']} {r['failures']}/{r['feasible']}" for r in default) + ". "
+               f"*{case_statement(boards, case.tracking, cfg.reference)}*"]
     return md
 
 
@@ -341,11 +381,13 @@ def write_report(cfg: BenchmarkConfig, out: Path, docs: Path, figures: Path, com
                        "linear: least squares on the regressor, the global optimum; nonlinear: L-BFGS on every adapted "
                        "weight, a bound from above) beside what the adaptive law reached:", ""]
                 md += _ideal_markdown(out, cfg, case, boards[cfg.rankings[0].name])
+            md += _margins_markdown(out, cfg, case, noise)
             if case.long:
                 for name, t in tables.items():
-                    md += ["", f"Long case, {name} gains: the ultimate bound fitted to the composite Lyapunov value "
-                           "over the run's second half (V̇ ≤ −κV + C; none where no decay is found) and the fraction "
-                           "of the run each step's inputs spent outside Ω = [−1, 1]ⁿ (mean over valid vehicles):", ""]
+                    md += ["", f"Long case, {name} gains: the ultimate bound fitted to the composite Lyapunov "
+                           "value over the run's second half (V̇ ≤ −κV + C; none where no decay is found) and "
+                           "the fraction of the run each step's inputs spent outside Ω = [−1, 1]ⁿ (mean over "
+                           "valid vehicles):", ""]
                     md += _long_markdown(t, cfg.reference)
     md += ["", "## Statements", "", "| case | statement |", "|---|---|"]
     md += [f"| {t} | {s} |" for t, s in statements]
