@@ -8,6 +8,7 @@ import io
 import json
 import logging
 import math
+import re
 import sys
 import threading
 from pathlib import Path
@@ -84,11 +85,14 @@ def flown(tmp_path_factory) -> dict:
 
 def test_a_run_off_a_terminal_logs_its_progress(flown: dict) -> None:
     """Progress lines through the run's logger (what Hydra's job log gets): the simulated time reached, the rate and
-    what is left, at every call of the progress once the (tiny) interval has passed, the last one at the end."""
+    what is left, at every logged sample once the (tiny) interval has passed, the last one at the end."""
     lines = [r.getMessage() for r in flown["records"] if "progress:" in r.getMessage()]
     assert len(lines) >= 2, lines
-    assert lines[0].startswith("progress: 1.00 of 2.00 s simulated (50 %)") and "s left" in lines[0]
-    assert "simulated s per wall s" in lines[0] and "env-steps/s" in lines[0]
+    for line in lines[:-1]:
+        assert re.fullmatch(r"progress: [\d.]+ of 2\.00 s simulated \(\d+ %\), [\d.]+ s wall; \S+ simulated s per "
+                            r"wall s \(\S+ env-steps/s\); about \d+ s left", line), line
+    times = [float(line.split()[1]) for line in lines[:-1]]
+    assert times == sorted(set(times)) and times[-1] == 1.0  # moving on, up to the sample the run was stopped at
     t_end = flown["summary"]["t_end_s"]
     assert lines[-1].startswith(f"progress: {t_end:.2f} of 2.00 s simulated") and lines[-1].endswith(
         "stopped before the end")
@@ -136,13 +140,14 @@ def test_the_progress_interval_is_checked(tmp_path: Path) -> None:
 def test_progress_lines_come_at_the_interval_with_the_rate_of_the_last_one(caplog) -> None:
     """A clock of our own: a line once 10 s have passed since the last one, its rate over the time since then (the
     first call starts the clock), its time left at that rate; the last line has the whole run's rate."""
-    clock = iter([0.0, 5.0, 10.0, 15.0, 20.0, 30.0])
+    clock = iter([0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 30.0])
     log = logging.getLogger("test_progress")
     # 20 s simulated, B = 2 environments at a 0.002 s plant step: 1000 environment steps per simulated s
     progress = ProgressLog(20.0, 10.0, 2 / 0.002, log, clock=lambda: next(clock))
     with caplog.at_level(logging.INFO, logger="test_progress"):
         for fraction in (0.0, 0.1, 0.2, 0.3, 0.5):
             progress(fraction)
+        progress(0.5)  # 10 s after the last line, but the run has not moved on: no line
         progress.close(1.0)
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 3 and progress.lines == 3

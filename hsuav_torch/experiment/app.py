@@ -37,7 +37,7 @@ from . import objective
 from .callbacks import stop_marker
 from .figures import FigureJob, available_processes, figure_options, write_figures
 from .outputs import prepare_run_dir, write_atomic, write_json
-from .progress import progress_reporter
+from .progress import ProgressLog, progress_reporter
 from .provenance import provenance
 from .report import summarize
 from .run_warnings import identical_points, nominal_trim, roundoff_metrics, short_run
@@ -97,8 +97,12 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     """Run one configured experiment; write metrics.json, figures and TensorBoard events under ``out_dir``.
 
     The outputs of an earlier run in ``out_dir`` are removed first and the directory is checked to be writable,
-    before the config is validated and anything is simulated. The TensorBoard events are written while the run goes;
-    after it, metrics.json first, then trajectory.npz and the figures, each file atomically. ``stop`` (optional) ends the simulation early when set (see
+    before the config is validated and anything is simulated. The TensorBoard events are written while the run goes
+    (the HParams records of its configuration first); after it, metrics.json first, then trajectory.npz and the
+    figures, each file atomically. The progress goes to a bar on a terminal, else to the log
+    (:mod:`~hsuav_torch.experiment.progress`); a run that ends before anything happens, round-off metrics and grid
+    points that agree to round-off are warned of once, in the log and metrics.json's ``warnings``
+    (:mod:`~hsuav_torch.experiment.run_warnings`). ``stop`` (optional) ends the simulation early when set (see
     :func:`~hsuav_torch.experiment.simulation.simulate`); the outputs are then written for what was simulated. ``study``
     (a job of an Optuna sweep, :func:`~hsuav_torch.experiment.tuning.sweep_study`): the run is checked to fly the
     study's setting, pruned against its best value when ``objective.prune`` is set, and its trial gets the run's
@@ -128,15 +132,21 @@ def run_experiment(cfg: ExperimentConfig | DictConfig, out_dir: Path, stop: thre
     trial, pruner = _join_study(cfg, study, plan)
     loggers = _tensorboard_loggers(cfg, out_dir, grid) if cfg.logger.tensorboard else {}
 
+    # the log lines also hear of every logged sample, so that their interval holds when 500 periods (simulate's
+    # progress calls) take longer than it (a large batch)
+    lines = progress if isinstance(progress, ProgressLog) else None
+
     def on_sample(t: float, signals: dict) -> None:
         for g, tb in loggers.items():
             tb.log_sample(t, signals if g is None else point_signals(signals, grid, g))
         if pruner is not None:
             pruner.on_sample(t, signals)
+        if lines is not None:
+            lines(t / duration)
 
     try:
         result = simulate(plan, progress=progress, stop=AnyEvent(stop, pruner and pruner.event),
-                          on_sample=on_sample if loggers or pruner else None,
+                          on_sample=on_sample if loggers or pruner or lines else None,
                           on_screen=pruner.bound.set_feasible if pruner is not None else None)
     except BaseException:
         for tb in loggers.values():

@@ -41,8 +41,9 @@ class ProgressLog:
     clock : wall time (s), monotonic.
 
     Called with the fraction done (0..1) as :func:`~hsuav_torch.experiment.simulation.simulate` calls its
-    ``progress``. The first call starts the clock (the run's build and trim are behind it) and writes nothing; a
-    later call writes a line when ``interval_s`` has passed since the last one. The rate is measured over the calls
+    ``progress`` (the app also calls it at every logged sample). The first call starts the clock (the run's build
+    and trim are behind it) and writes nothing; a later call writes a line when ``interval_s`` has passed since the
+    last one and the run has moved on since. The rate is measured over the calls
     since the previous line, so that a compile at the run's start does not slow the estimate of the time left for
     the rest of the run. :meth:`close` writes a last line with the whole run's rate.
     """
@@ -60,7 +61,7 @@ class ProgressLog:
         if self._start is None:
             self._start = self._last = (now, t)
             return
-        if now - self._last[0] >= self.interval_s:
+        if now - self._last[0] >= self.interval_s and t > self._last[1]:
             self._line(now, t, self._last)
             self._last = (now, t)
 
