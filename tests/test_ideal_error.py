@@ -99,9 +99,9 @@ def _sigmoid_mlp(X: torch.Tensor, V: torch.Tensor, W: torch.Tensor) -> torch.Ten
 
 def test_mlp_fits_an_mlp_from_a_start_near_it() -> None:
     """Delta from an MLP with known V*, W* (8 hidden units); the approximator starts at V* + 0.1 noise: the least
-    squares W at that start leaves ~0.7 % of RMS(Delta), L-BFGS on V and W (500 iterations) brings eps*/RMS(Delta)
-    below 1e-3 (measured: 6e-4; 1.5e-4 after 2000 iterations). Not to round-off: the sigmoid network's fit is
-    ill-conditioned and L-BFGS converges slowly on it, so this is the tolerance the fit guarantees."""
+    squares W at that start leaves ~0.7 % of RMS(Delta), L-BFGS on V (W by least squares at every step, 100
+    iterations) brings eps*/RMS(Delta) below 1e-4 (measured: 3.6e-5; 2e-5 after 500 iterations). Not to round-off:
+    the sigmoid network's fit is ill-conditioned and L-BFGS converges slowly on it, so this is the fit's tolerance."""
     gen = _gen()
     X = _inputs(gen)
     mlp = MLP(3, 3, B, hidden=8)
@@ -110,12 +110,12 @@ def test_mlp_fits_an_mlp_from_a_start_near_it() -> None:
     delta = _sigmoid_mlp(X, V_star, W_star)
     start = {"V": V_star + 0.1 * torch.randn(B, 4, 8, generator=gen, dtype=torch.float64),
              "W": torch.zeros(B, 8, 3, dtype=torch.float64)}
-    r = ideal_error(mlp, _samples(X, delta), start)
+    r = ideal_error(mlp, _samples(X, delta), start, max_iter=100)
     assert r.fit == "nonlinear"
     assert r.eps_linear_all / r.delta_rms_all > 1e-3  # V off V*: the fixed-V fit cannot reach it
-    assert r.ratio < 1e-3 and r.ratio < r.eps_linear_all / r.delta_rms_all / 5
+    assert r.ratio < 1e-4 and r.ratio < r.eps_linear_all / r.delta_rms_all / 50
     linear = ideal_error(mlp, _samples(X, delta), start, fit="linear")
-    assert linear.eps_star_all == pytest.approx(r.eps_linear_all) and linear.ratio > 5 * r.ratio
+    assert linear.eps_star_all == pytest.approx(r.eps_linear_all) and linear.ratio > 50 * r.ratio
 
 
 def test_excitation_of_a_constructed_regressor() -> None:

@@ -123,7 +123,7 @@ def _repeat(weights: Mapping[str, Tensor], T: int) -> dict[str, Tensor]:
     return {k: w.unsqueeze(0).expand(T, *w.shape).reshape(T * w.shape[0], *w.shape[1:]) for k, w in weights.items()}
 
 
-def regressor(approx: Approximator, weights: Mapping[str, Tensor], X: Tensor) -> Tensor:
+def regressor(approx: Approximator, weights: Mapping[str, Tensor], X: Tensor, create_graph: bool = False) -> Tensor:
     """The regressor S(X) [T, B, n_c] of an approximator whose output is linear in its weight ``W``: N = W^T S(X).
 
     Read as dN_0/dW[:, :, 0] by autograd at the other weights of ``weights`` (name -> [B, ...], e.g. the initial
@@ -134,6 +134,8 @@ def regressor(approx: Approximator, weights: Mapping[str, Tensor], X: Tensor) ->
     approx : the approximator (its ``output(weights, X)``).
     weights : its adapted weights, per environment [B, ...]; ``W`` must be among them.
     X : Tensor [T, B, n_in], inputs.
+    create_graph : bool, keep S a differentiable function of the other weights (the nonlinear fit's variable
+        projection); else they are held as constants.
 
     Raises
     ------
@@ -146,12 +148,12 @@ def regressor(approx: Approximator, weights: Mapping[str, Tensor], X: Tensor) ->
                                                                       "(N = W^T S(X)) for a linear fit")
     with torch.enable_grad():
         W = torch.zeros(T * B, *weights["W"].shape[1:], dtype=X.dtype, device=X.device, requires_grad=True)
-        rest = {k: w.detach() for k, w in _repeat(weights, T).items() if k != "W"}
+        rest = {k: w if create_graph else w.detach() for k, w in _repeat(weights, T).items() if k != "W"}
         n = approx.output({**rest, "W": W}, X.detach().reshape(T * B, -1))
         if n.detach().abs().max() > 0:
             raise ConfigError("approximator.kind", type(approx).__name__,
                               "an output linear in W (N = W^T S(X), zero at W = 0) for a linear fit")
-        (grad,) = torch.autograd.grad(n[:, 0].sum(), W)
+        (grad,) = torch.autograd.grad(n[:, 0].sum(), W, create_graph=create_graph)
     return grad[:, :, 0].reshape(T, B, -1)
 
 
@@ -163,7 +165,7 @@ def excitation(S: Tensor, valid: Tensor | None = None) -> Tensor:
     w = m.to(S.dtype).unsqueeze(-1)
     count = m.sum(0).to(S.dtype)  # [B]
     gram = torch.einsum("tbi,tbj->bij", S * w, S) / count.clamp(min=1.0).view(-1, 1, 1)
-    lam = torch.linalg.eigvalsh(gram)[:, 0]
+    lam = torch.linalg.eigvalsh(gram)[:, 0].clamp(min=0.0)  # S S^T >= 0: a negative value is round-off
     return torch.where(count > 0, lam, torch.full_like(lam, math.nan))
 
 
@@ -238,7 +240,9 @@ def ideal_error(approx: Approximator, samples: LoopSamples, weights: Mapping[str
     r = torch.einsum("tbc,bco->tbo", S, W) - delta
     lin_all = _rms(r, valid)[1]
     if kind == "nonlinear":
-        r = _refine(approx, {**weights, "W": W}, fitted, X, delta, valid, max_iter) - delta
+        refined = _refine(approx, weights, fitted, X, delta, valid, max_iter)
+        if _rms(refined, valid)[1] < lin_all:  # the best found: L-BFGS never ends above its start, up to round-off
+            r = refined
     e_rms, e_all = _rms(r, valid)
     finite = lam[torch.isfinite(lam)]
     return IdealError(kind, d_rms, d_all, e_rms, e_all, _env_rms(r, valid), lin_all, a_rms, a_all, lam,
@@ -247,32 +251,44 @@ def ideal_error(approx: Approximator, samples: LoopSamples, weights: Mapping[str
 
 def _refine(approx: Approximator, start: dict[str, Tensor], fitted: tuple[str, ...], X: Tensor, delta: Tensor,
             valid: Tensor, max_iter: int) -> Tensor:
-    """N [T, B, n_out] at the weights ``fitted`` (names of ``start``, the others held) that L-BFGS finds from
-    ``start``, minimising sum_b mean_t |N - Delta|^2 /
-    mean |Delta|^2 (the environments' terms share no weight, so the sum's optimum is each environment's)."""
-    T, B = X.shape[:2]
-    Xf = X.reshape(T * B, -1)
+    """The residual N - Delta [T, B, n_out] at the inner weights (``fitted`` but W; the others held) that L-BFGS finds
+    from ``start`` by variable projection (Golub & Pereyra 1973, "The differentiation of pseudo-inverses and nonlinear
+    least squares problems whose variables separate", SIAM J. Numer. Anal. 10, 413-432): W is eliminated by least
+    squares at every step, so L-BFGS minimises sum_b min_W mean_t |W^T S(X; inner) - Delta|^2 / mean |Delta|^2 over
+    the inner weights alone. The environments' terms share no weight, so the sum's optimum is each environment's.
+    Eliminating W matters: the least-squares W of nearly collinear units is large (|W| ~ 1e4 for the MLP of step 3
+    on the manoeuvre), and joint L-BFGS on (V, W) then stalls at its start."""
+    inner = tuple(k for k in fitted if k != "W")
     w = valid.to(X.dtype).unsqueeze(-1)
     norm = ((delta.pow(2) * w).sum() / w.sum().clamp(min=1.0)).clamp(min=torch.finfo(X.dtype).tiny)
     per_env = w.sum(0).clamp(min=1.0)  # [B, 1]
-    fixed = {k: v for k, v in start.items() if k not in fitted}
-    params = {k: start[k].contiguous().clone().requires_grad_(True) for k in fitted}  # LBFGS flattens by view
+    fixed = {k: v for k, v in start.items() if k not in inner}
+    params = {k: start[k].contiguous().clone().requires_grad_(True) for k in inner}  # LBFGS flattens by view
     opt = torch.optim.LBFGS(list(params.values()), lr=1.0, max_iter=max_iter, history_size=50,
                             tolerance_grad=1e-12, tolerance_change=1e-15, line_search_fn="strong_wolfe")
 
-    def predict() -> Tensor:
-        return approx.output(_repeat({**fixed, **params}, T), Xf).reshape(T, B, -1)
+    def projected() -> Tensor:
+        """The residual of the least-squares W at the current inner weights, differentiable in them (normal
+        equations with a ridge of 1e-14 of the Gram matrix's mean diagonal: solvable where S S^T is singular, and
+        the residual within ~1e-4 of the exact least squares')."""
+        A = regressor(approx, {**fixed, **params}, X, create_graph=True) * w
+        G = torch.einsum("tbi,tbj->bij", A, A)
+        ridge = 1e-14 * G.diagonal(dim1=1, dim2=2).mean(-1).clamp(min=torch.finfo(X.dtype).tiny)
+        W = torch.linalg.solve(G + ridge.view(-1, 1, 1) * torch.eye(G.shape[-1], dtype=G.dtype, device=G.device),
+                               torch.einsum("tbi,tbo->bio", A, delta * w))
+        return torch.einsum("tbc,bco->tbo", A, W) - delta * w
 
     def closure() -> Tensor:
         opt.zero_grad()
-        loss = ((((predict() - delta).pow(2) * w).sum(0) / per_env).sum() / norm)
+        loss = (projected().pow(2).sum(0) / per_env).sum() / norm
         loss.backward()
         return loss
 
     with torch.enable_grad():
         opt.step(closure)
-    with torch.no_grad():
-        return predict()
+    inner_found = {k: v.detach() for k, v in params.items()}
+    S = regressor(approx, {**fixed, **inner_found}, X)
+    return torch.einsum("tbc,bco->tbo", S, _least_squares(S, delta, valid)) - delta
 
 
 def closed_loop_samples(cfg: Any, every: int = 10, loops: tuple[str, ...] = _LOOPS
