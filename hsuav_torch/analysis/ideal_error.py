@@ -9,16 +9,17 @@ per environment, gives the best RMS error its span allows, eps*:
 * linear in its output weights (N = W^T S(X) with fixed inner parameters: the bias, S = 1; the RBF, S(X) at its
   fixed centres and widths; any approximator whose output is linear in its weight ``W``): least squares of Delta on
   the regressor S(X), the global optimum;
-* every adapted weight (the MLP's V and W, the fully tuned RBF's W, centres and widths): L-BFGS from the initial
-  inner weights and the least-squares W there, a local optimum (a bound from above on the best error).
+* every weight with an adaptation gain (the MLP's V and W, the fully tuned RBF's W, centres and widths): L-BFGS on
+  the inner weights from their initial values, with W eliminated by least squares at every step (variable
+  projection), a local optimum (a bound from above on the best error).
 
 Beside it: RMS(N - Delta) of the adaptive law over the same samples, RMS(Delta) (eps* / RMS(Delta) = 1 is no better
 than N = 0), and the regressor's excitation, the smallest eigenvalue of the time average of S S^T per environment.
 
 The fit needs two things of an approximator, both parts of the :class:`~hsuav_torch.approximators.Approximator`
-contract: ``output(weights, X)`` as a differentiable function of its adapted weights, and (for the linear fit) an
-output linear in the adapted weight ``W`` [B, n_c, n_out] with N = 0 at W = 0, whose regressor S(X) = dN/dW is read
-by autograd (:func:`regressor`), so a new linear-in-parameter class needs nothing more.
+contract: ``output(weights, X)`` as a differentiable function of its adapted weights, linear in the output weight
+``W`` [B, n_c, n_out] at the others (N = W^T S(X; inner), zero at W = 0). Both fits read the regressor S = dN/dW by
+autograd (:func:`regressor`), so a new class of that form needs nothing more.
 """
 
 from __future__ import annotations
@@ -215,9 +216,9 @@ def ideal_error(approx: Approximator, samples: LoopSamples, weights: Mapping[str
     samples : the step's X, Delta, N and valid mask [T, B, ...] along the run.
     weights : the initial adapted weights (name -> [B, ...]), the inner parameters of the linear fit and the start
         of the nonlinear one; default: ``approx.adapted()`` (its buffers).
-    fit : ``"linear"`` (least squares of W at the other weights held), ``"nonlinear"`` (L-BFGS on every weight
-        with an adaptation gain, ``_gains()``, from the least-squares W; carried state other than weights is held) or
-        ``"auto"``: linear where ``W`` is the only weight with a gain.
+    fit : ``"linear"`` (least squares of W at the other weights held), ``"nonlinear"`` (L-BFGS on every other
+        weight with an adaptation gain, ``_gains()``, with W by least squares at every step; carried state other than
+        weights is held) or ``"auto"``: linear where ``W`` is the only weight with a gain.
     max_iter : int, L-BFGS iterations (nonlinear fit).
 
     Returns
