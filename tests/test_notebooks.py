@@ -16,21 +16,25 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
-# A difference of this size in deg is float64 round-off: runs that end before the scenario's first command
+# A difference of this size in deg is float64 round-off: runs of the nominal vehicle that end before the first command
 # (the alpha step at 2 s) give alpha RMS errors of ~1e-14 deg for every approximator.
 ROUND_OFF_DEG = 1e-10
-# The tutorial's variables that the test reads: {label: alpha RMS error in deg} of the sweep's groups, the grid's
-# points and the per-vehicle table of one's own approximator (mean over the vehicles).
-PROBED = ("alpha_rms", "grid_alpha_rms", "own_alpha_rms")
+# The manoeuvre scenario's first command, the alpha step at 2 s (conf/scenario/manoeuvre.yaml): a run that ends
+# before it flies the trim only (under uncertainty, the start transient alone).
+FIRST_STEP_S = 2.0
+# What the test reads from the executed tutorial: {label: alpha RMS error in deg} of the sweep's groups, the grid's
+# points and one's own approximator beside the sweep's (means over the vehicles), and the end of its in-process run.
+PROBED = ("alpha_rms", "grid_alpha_rms", "own_alpha_rms", "float(result.time[-1])")
 
 
 def _execute(path: Path, out: Path, probe: tuple[str, ...]) -> tuple[nbformat.NotebookNode, dict]:
-    """Execute ``path`` with ``OUT = out``; (the executed notebook, {name: value} of the ``probe`` variables)."""
+    """Execute ``path`` with ``OUT = out``; (the executed notebook, {expression: value} of the ``probe``
+    expressions, evaluated in the notebook after its last cell)."""
     nb = nbformat.read(path, as_version=4)
     tagged = [i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])]
     assert len(tagged) == 1, f"{path.name}: one cell tagged 'parameters' sets OUT (found {len(tagged)})"
     nb.cells.insert(tagged[0] + 1, nbformat.v4.new_code_cell(f"OUT = Path({str(out)!r})"))
-    nb.cells.append(nbformat.v4.new_code_cell(f"print(json.dumps({{k: globals()[k] for k in {list(probe)!r}}}))"))
+    nb.cells.append(nbformat.v4.new_code_cell(f"print(json.dumps({{k: eval(k) for k in {list(probe)!r}}}))"))
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
     errors = [f"{o.ename}: {o.evalue}" for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.output_type == "error"]
@@ -71,8 +75,11 @@ def test_tutorial_executes_and_its_comparisons_differ(tmp_path: Path) -> None:
     assert set(probed["grid_alpha_rms"]) == {"k2=8", "k2=14"}
     _distinct(probed["own_alpha_rms"], "own approximator")
     assert len(probed["own_alpha_rms"]) == 3
-    # The first run flew the manoeuvre with TensorBoard events; its figures and the comparison's are shown inline.
+    # Every run flew past the manoeuvre's first command: the first run, the sweep's jobs, the grid, one's own.
+    ends = {str(p.relative_to(tmp_path)): json.loads(p.read_text())["t_end_s"] for p in tmp_path.rglob("metrics.json")}
+    ends["in-process run"] = probed["float(result.time[-1])"]
+    assert len(ends) == 5 and all(t > FIRST_STEP_S for t in ends.values()), ends
+    # The first run wrote TensorBoard events; its figures and the comparison's are shown inline.
     assert list((tmp_path / "run" / "tensorboard").glob("events.out.tfevents.*"))
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["t_end_s"] > 2.0
     images = _images(nb)
     assert len(images) >= 3 and all(len(png) > 10_000 for png in images)
