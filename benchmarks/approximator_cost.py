@@ -7,9 +7,11 @@ environment.
 One period is one ``ControllerPeriod`` as ``simulate`` runs it without trajectory logging (plant RK4, actuators,
 the three-step controller with the approximator in every step, ``approximator=<kind>``, and its adaptive laws,
 streaming metrics, envelope check), timed as ``closed_loop_throughput.py`` times it (``measure_package``: the
-mean over at least 20 periods and ``--min-time`` seconds, after a warm-up that holds the compile). Each row also
-gives the approximator's own share on the eager path: its ``output``, ``robust`` and ``law`` for steps 2 and 3 at
-the period's batch, and the numbers each environment adapts (``state_elements`` summed over steps 2 and 3: weights
+mean over at least 20 periods and ``--min-time`` seconds, after a warm-up that holds the compile), as wall time
+and as the process's CPU time (``time.process_time``, summed over its threads: on a machine shared with other
+work, what the period itself costs; the table shows it). Each row also gives the approximator's own share on the
+eager path, in CPU time: its ``output``, ``robust`` and ``law`` for steps 2 and 3 at the period's batch, and the
+numbers each environment adapts (``state_elements`` summed over steps 2 and 3: weights
 and, for concurrent learning, its carried state). Each (kind, path) runs in a fresh process, so that one compile
 does not slow the next. Writes JSON with the machine and the commit, and prints a Markdown table.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -66,10 +69,10 @@ def measure(kind: str, batch: int, path: str, min_time: float) -> dict:
         t0 = time.perf_counter()
         loop(3)
         steps = max(20, int(min_time / max((time.perf_counter() - t0) / 3, 1e-9)) + 1)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         loop(steps)
         _sync(cfg.sim.device)
-        per_period = (time.perf_counter() - t0) / steps
+        per_period, cpu_per_period = (time.perf_counter() - t0) / steps, (time.process_time() - c0) / steps
         share = None
         if not compiled:
             dt, g = cfg.controller.dt, torch.Generator().manual_seed(0)
@@ -83,12 +86,13 @@ def measure(kind: str, batch: int, path: str, min_time: float) -> dict:
                     a.output(w, X), a.robust(w, X, z), a.law(w, X, z, dt)
 
             approx()
-            t0 = time.perf_counter()
+            c0 = time.process_time()
             n = max(10, steps // 2)
             for _ in range(n):
                 approx()
-            share = (time.perf_counter() - t0) / n
-    return {"kind": kind, "batch": batch, "path": path, "period_ms": per_period * 1e3, "periods": steps,
+            share = (time.process_time() - c0) / n
+    return {"kind": kind, "batch": batch, "path": path, "period_ms": per_period * 1e3,
+            "period_cpu_ms": cpu_per_period * 1e3, "threads": torch.get_num_threads(), "periods": steps,
             "warmup_s": warm, "approximator_ms": None if share is None else share * 1e3,
             "adapted_per_env": elements, "compile": dict(run.info) if compiled else None}
 
@@ -137,24 +141,25 @@ def main() -> None:
                 commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                                         cwd=ROOT).stdout.strip()
                 a.out.parent.mkdir(parents=True, exist_ok=True)
-                a.out.write_text(json.dumps({"machine": machine(), "commit": commit, "rows": rows}, indent=1))
+                info = {**machine(), "load_average_1min": os.getloadavg()[0]}  # other work on the machine
+                a.out.write_text(json.dumps({"machine": info, "commit": commit, "rows": rows}, indent=1))
     print(table(rows))
 
 
 def table(rows: list[dict]) -> str:
-    """Markdown: one line per kind, the period (ms) per path and batch, the approximator's eager share, and the
-    adapted numbers per environment."""
+    """Markdown: one line per kind, the period's CPU time (ms) per path and batch, the approximator's eager share,
+    and the adapted numbers per environment."""
     kinds = sorted({r["kind"] for r in rows})
     cols = sorted({(r["path"], r["batch"]) for r in rows}, key=lambda c: (c[0] != "eager", c[1]))
     get = {(r["kind"], r["path"], r["batch"]): r for r in rows}
-    head = ("| approximator | adapted / env (steps 2+3) | " + " | ".join(f"{p} B={b} (ms)" for p, b in cols)
-            + " | approximator share, eager B=1 / B=4096 (ms) |")
+    head = ("| approximator | adapted / env (steps 2+3) | " + " | ".join(f"{p} B={b} (CPU ms)" for p, b in cols)
+            + " | approximator share, eager B=1 / B=4096 (CPU ms) |")
     out = [head, "|" + "---|" * (3 + len(cols))]
     for k in kinds:
         cells, n = [], "-"
         for p, b in cols:
             r = get.get((k, p, b))
-            cells.append("-" if r is None or "error" in r else f"{r['period_ms']:.3g}")
+            cells.append("-" if r is None or "error" in r else f"{r['period_cpu_ms']:.3g}")
             if r is not None and "adapted_per_env" in r:
                 n = str(r["adapted_per_env"])
         share = " / ".join(f"{get[(k, 'eager', b)]['approximator_ms']:.3g}" if (k, "eager", b) in get

@@ -212,7 +212,8 @@ def test_a_bad_parameter_is_refused_by_its_key(kind: str, override: str, key: st
 
 # --- closed loop ----------------------------------------------------------------------------------------------------
 # adapting / frozen mean RMS alpha error must stay below this (8 vehicles of uncertainty=moderate, 1.5 s of the
-# manoeuvre; measured ratios in the test's docstring).
+# manoeuvre). Measured: min_learning 0.064, chebyshev 0.296, fuzzy 0.556, deep 0.261, concurrent 0.251 (frozen:
+# 0.0201 deg, the robust terms alone).
 RATIO = {"min_learning": 0.3, "chebyshev": 0.5, "fuzzy": 0.7, "deep": 0.5, "concurrent": 0.5}
 
 
