@@ -129,6 +129,23 @@ def test_matched_gains_by_hand():
     assert not any(k.endswith(".eta") for k in got)
 
 
+def test_moderate_family_as_zero_structured_errors():
+    """conf/benchmark.yaml flies the moderate family as the structured family's errors at zero amplitude with
+    moderate's ranges (one compiled structure for both): the same vehicles and the same flight, bit for bit."""
+    from hsuav_torch import simulate
+
+    cfg = tiny_config(seeds=[3], batch_size=2, duration_s=0.2)
+    case = cfg.cases[0]
+    flown = [o for o in bench.run_overrides(cfg, case, "rbf", "off") if not o.startswith("logger=")]
+    assert "uncertainty=structured" in flown
+    plain = [o for o in flown if not o.startswith(("uncertainty", "+uncertainty"))] + ["uncertainty=moderate"]
+    a, b = simulate(bench.compose_run(flown)), simulate(bench.compose_run(plain))
+    assert b.metrics["alpha_rms_deg"].abs().max() > 0
+    for name in ("alpha_rms_deg", "rate_rms_deg_s", "delta3_rms_deg_s2", "n3_error_rms_deg_s2"):
+        assert bool((a.metrics[name] == b.metrics[name]).all()), name
+    assert bool((a.signals["x"] == b.signals["x"]).all())
+
+
 def _run(arch: str, seed: int, alpha: list[float], rate: list[float]) -> dict:
     n = len(alpha)
     per_env = {"alpha_rms_deg": alpha, "rate_rms_deg_s": rate, "mu_rms_deg": [0.1] * n, "feasible": [1] * n,

@@ -5,9 +5,13 @@
 
 # Monte-Carlo: environments per seed (sim.batch_size) x the seeds of one grid run (+grid.seed=[...]).
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
-batch_size: 4
+batch_size: 1
 dtype: float64
-compile: true        # sim.compile: one compiled period per architecture, reused by every case (same structure)
+# sim.compile. A compiled period's structure includes the vehicle preset, the controller's limits, the family's error
+# terms and the noise amplitudes (Python numbers of the period: hsuav_torch/_lowering.py, structure_key), so the cases
+# share them: one vehicle and one set of limits, both families on one plant, and the compiles are one per
+# architecture x noise setting (20), not per case.
+compile: true
 log_dt: 0.02         # s, sim.log_dt: the logged Lyapunov value the ultimate-bound fit reads
 # sim.feasibility.margin_deg: the surface travel a trim must leave for the transients (3 deg, the package's default,
 # sim.feasibility in hsuav_torch/experiment/config.py). The flights do not depend on it (infeasible vehicles are
@@ -20,12 +24,23 @@ baselines: [none, bias]
 reference: bias
 # Registered approximators left out of the benchmark (none: every one with a conf/approximator/<name>.yaml).
 exclude: []
-# The noise factor: each case is flown without and with sensor noise. Both settings give the faults block the same
-# structure (a sensor-noise table), so that one compiled period serves both: "off" is that table at zero.
+# The noise factor: each case is flown without and with sensor noise (the package's faults=sensor without its alpha
+# bias). "off" is the same faults block with the noise at zero (bit-identical to no faults).
 noise:
   "off": ["faults=sensor", "faults.sensor_noise={alpha:0.0,beta:0.0,mu:0.0,p:0.0,q:0.0,r:0.0}",
           faults.sensor_bias.alpha=0.0]
   "on": ["faults=sensor", faults.sensor_bias.alpha=0.0]
+# The uncertainty families. moderate (conf/uncertainty/moderate.yaml: +-20 % aerodynamics, +-10 % mass and inertia) is
+# flown as the structured family's errors at zero amplitude with moderate's ranges: the same vehicles bit for bit
+# (every draw is keyed by seed, environment and name), and the structure of the structured family's plant, so that
+# both families share one compiled period per architecture and noise setting.
+families:
+  moderate: [uncertainty=structured, +uncertainty.ranges.aero=0.2, uncertainty.ranges.mass=0.1,
+             uncertainty.ranges.inertia=0.1, uncertainty.ranges.x_cg=0.0, uncertainty.errors.dCm_alpha=0.0,
+             uncertainty.errors.dCm_alpha2=0.0, uncertainty.errors.dCm_bump=0.0, uncertainty.errors.dCm_q=0.0,
+             uncertainty.errors.dCl_beta=0.0, uncertainty.errors.dCn_beta=0.0, uncertainty.errors.dCn_r=0.0,
+             uncertainty.errors.control_loss=0.0]
+  structured: [uncertainty=structured]
 # Pre-declared primary metrics (compare's metrics.json names), the first ranks the leaderboard (lower is better).
 # The tracking metric is the case's `tracking` key (alpha_rms_deg in attitude mode, gamma_rms_deg in flight-path).
 primary: [mu_rms_deg, rate_rms_deg_s, n3_error_ratio]
@@ -37,57 +52,55 @@ primary: [mu_rms_deg, rate_rms_deg_s, n3_error_ratio]
 rankings:
   - {name: default, kind: default}
   - {name: matched, kind: matched}
-# The ideal approximation error eps* (hsuav_torch/analysis/ideal_error.py): fitted offline to Delta sampled along an
-# eager closed-loop run of each case x architecture, noise off, default gains, seed `seed`, `batch_size`
-# environments, the case's first `duration_s` seconds (the fit needs the telemetry an eager run records; the grid
-# run's metrics give RMS(N - Delta) over the whole run beside it).
-ideal_error: {seed: 0, batch_size: 4, duration_s: 10.0, every: 10}
-# uncertainty family x scenario x vehicle: every combination that trims (docs/results/trim/trim.md, the trim
-# envelope at Mach 15: light trims alpha -1..2.58 deg, takeoff -1..5.44, light_cg_at_mrc -1..12).
+# The ideal approximation error eps* (hsuav_torch/analysis/ideal_error.py): fitted offline to Delta sampled every
+# `every` controller periods along an eager closed-loop run of each case x architecture (noise off, default gains,
+# seed `seed`, `batch_size` environments, the case's first `duration_s` seconds: the fit needs the telemetry only an
+# eager run records, ~8 ms per period on 2 cores, so it covers the first commands, not the whole run); the grid runs'
+# RMS(N - Delta) over the whole run and every vehicle stands beside it.
+ideal_error: {seed: 0, batch_size: 1, duration_s: 3.0, every: 5}
+# uncertainty family x scenario x vehicle. Trim at Mach 15 (docs/results/trim/trim.md): light trims alpha -1..2.58 deg,
+# takeoff -1..5.44 deg, light_cg_at_mrc (a documented departure from the data) -1..12 deg. The manoeuvre (alpha
+# +-0.25 deg about trim) trims on all three, the envelope (alpha 1.5-3.0 deg absolute) on takeoff and
+# light_cg_at_mrc. Flown: the take-off vehicle for every case, with experiment=envelope's alpha limits (0.5-3.5 deg,
+# which hold the manoeuvre's 2.32-2.82 deg too): family x scenario on one vehicle, and one compiled structure. Each
+# other vehicle is another structure (its mass and inertia are numbers of the period: 10 more compiles per noise
+# setting, ~8 min, and ~8 min of flight per case) and is left out of the 45-minute target: manoeuvre x light,
+# manoeuvre x light_cg_at_mrc, envelope x light_cg_at_mrc (add them here: the command flies what is declared).
 cases:
-  - name: moderate_manoeuvre_light
+  - name: moderate_manoeuvre_takeoff
     family: moderate
     scenario: manoeuvre
-    vehicle: light
-    duration_s: 30.0
+    vehicle: takeoff
+    duration_s: 20.0
     tracking: alpha_rms_deg
-    reason: the default vehicle; the manoeuvre's +-0.25 deg about trim is what +-20 % aerodynamics leaves trimmable
-    overrides: []
-  - name: structured_manoeuvre_light
+    reason: alpha steps of +-0.25 deg about trim and a sine from 18 s, bank reversals of +-15 deg (20 s, as
+      docs/results.md's studies) under +-20 % aerodynamics, +-10 % mass and inertia
+    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
+  - name: structured_manoeuvre_takeoff
     family: structured
     scenario: manoeuvre
-    vehicle: light
-    duration_s: 30.0
+    vehicle: takeoff
+    duration_s: 20.0
     tracking: alpha_rms_deg
-    reason: the same flight under the structured family, which unconfounds the family from the vehicle and scenario
-    overrides: []
+    reason: the same flight under the structured family (errors the nominal model lacks, whose shape changes with
+      alpha), which unconfounds the family from the scenario
+    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
   - name: moderate_envelope_takeoff
     family: moderate
     scenario: envelope
     vehicle: takeoff
-    duration_s: 30.0
+    duration_s: 20.0
     tracking: alpha_rms_deg
-    reason: alpha 1.5-3.0 deg absolute, which only the take-off vehicle trims of the data's presets; the controller's
-      alpha limits widened as experiment=envelope does
+    reason: alpha 1.5-3.0 deg absolute, a sideslip doublet and bank reversals of +-10 deg (every step within 20 s; the
+      sine is the long case's) under the moderate family, which unconfounds the scenario from the family
     overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
   - name: structured_envelope_takeoff
     family: structured
     scenario: envelope
     vehicle: takeoff
-    duration_s: 30.0
+    duration_s: 20.0
     tracking: alpha_rms_deg
     reason: experiment=envelope, the study where every approximator left 93-97 % of Delta3
-    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
-  - name: moderate_envelope_long_takeoff
-    family: moderate
-    scenario: envelope
-    vehicle: takeoff
-    duration_s: 300.0
-    tracking: alpha_rms_deg
-    long: true
-    reason: the long case, Delta changing along the run - the envelope's alpha sine across 1.5-3.0 deg flown for 278 s
-      (about 46 periods, alpha and the trim deflection it needs swept across the whole trimmable range) - long
-      against the leakage time constants 1/(Gamma sigma) of 10-100 s, for the ultimate bound and the time outside Omega
     overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
   - name: structured_envelope_long_takeoff
     family: structured
@@ -96,5 +109,13 @@ cases:
     duration_s: 300.0
     tracking: alpha_rms_deg
     long: true
-    reason: the long case under the structured family
+    # eps*: the eager fit would cover only the first seconds, the short case's; the grid run's RMS(N - Delta) is there
+    ideal: false
+    # noise off only: 300 s x 18 jobs is a quarter of the 45 minutes; the noise effect is measured on the short cases
+    noise: ["off"]
+    reason: the long case, Delta changing along the run - after the envelope's steps, its alpha sine of +-0.75 deg about
+      2.25 deg (1.5-3.0 deg, the take-off vehicle's trimmable range with the margin) for 278 s, about 46 periods, so
+      the trim deflection and the aerodynamic errors the approximators must learn sweep their range throughout - and
+      long against the leakage time constants 1/(Gamma sigma) of 10-100 s, for the ultimate bound and the time
+      outside Omega
     overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]

@@ -93,6 +93,7 @@ class BenchmarkConfig:
     baselines : approximator names flown as baselines; reference : the baseline of the paired differences.
     exclude : registered approximators left out.
     noise : setting name -> Hydra overrides (``off``, ``on``).
+    families : family name -> the Hydra overrides that select it (a family not named: ``uncertainty=<family>``).
     primary : metrics of the leaderboard after the case's tracking metric.
     rankings : the rankings flown; ideal_error : seed, batch_size, duration_s, every of the eps* runs.
     cases : the cases.
@@ -109,6 +110,7 @@ class BenchmarkConfig:
     reference: str
     exclude: tuple[str, ...]
     noise: dict[str, tuple[str, ...]]
+    families: dict[str, tuple[str, ...]]
     primary: tuple[str, ...]
     rankings: tuple[Ranking, ...]
     ideal_error: dict[str, float]
@@ -231,6 +233,7 @@ def load_config(path: Path | str | None = None, changes: Mapping[str, Any] | Non
                                  for m in _list("report_margins_deg", raw.get("report_margins_deg", []), (int, float))),
         baselines=baselines, reference=raw["reference"], exclude=_list("exclude", raw.get("exclude", [])),
         noise={str(k): _list(f"noise.{k}", v) for k, v in noise.items()},
+        families={str(k): _list(f"families.{k}", v) for k, v in (raw.get("families") or {}).items()},
         primary=_list("primary", raw.get("primary")), rankings=rankings,
         ideal_error={"seed": int(ideal["seed"]), "batch_size": int(ideal["batch_size"]),
                      "duration_s": _number("ideal_error.duration_s", ideal["duration_s"]),
@@ -296,7 +299,8 @@ def run_overrides(cfg: BenchmarkConfig, case: Case, arch: str, noise: str | None
     size, duration and feasibility margin of the config unless given."""
     seeds = list(cfg.seeds if seeds is None else seeds)
     grid = [f"seed={seeds[0]}"] if len(seeds) == 1 else [f"+grid.seed=[{','.join(map(str, seeds))}]"]
-    return [f"approximator={arch}", f"uncertainty={case.family}", f"scenario={case.scenario}",
+    family = cfg.families.get(case.family, (f"uncertainty={case.family}",))
+    return [f"approximator={arch}", *family, f"scenario={case.scenario}",
             f"vehicle={case.vehicle}", *case.overrides, *(cfg.noise[noise] if noise is not None else ()),
             f"sim.duration={case.duration_s if duration_s is None else duration_s:g}",
             f"sim.batch_size={cfg.batch_size if batch_size is None else batch_size}", f"sim.dtype={cfg.dtype}",

@@ -265,8 +265,8 @@ def _long_markdown(table: Mapping[str, Any], reference: str) -> list[str]:
     for r in table["runs"]:
         arch = r["overrides"].get("approximator", "?")
         m = r["metrics"]
-        valid = [f and not d for f, d in zip(m["per_env"].get("feasible", [1] * m["n_envs"]),
-                                             m["per_env"].get("diverged", [0] * m["n_envs"]))]
+        valid = [bool(f) and not d for f, d in zip(m["per_env"].get("feasible", [1] * m["n_envs"]),
+                                                   m["per_env"].get("diverged", [0] * m["n_envs"]))]
         acc = per_arch.setdefault(arch, {"bound": [], "tail": [], "valid": []})
         for key, name in (("lyapunov_bound", "bound"), ("lyapunov_tail_max", "tail")):
             vals = m["per_env"].get(key) or []
