@@ -95,6 +95,15 @@ def test_failed_job_leaves_nothing(tmp_path):
     assert not (tmp_path / "tiny").exists() and not list(tmp_path.glob(".tmp-*"))
 
 
+def test_architecture_without_eps_star_is_recorded(tmp_path):
+    """min_learning has no output weight W for the eps* fit: its fit is recorded as not done, and the benchmark goes
+    on."""
+    cfg = tiny_config()
+    record = bench._fly_ideal(cfg, cfg.cases[0], "min_learning", tmp_path)
+    assert "output weight W" in record["not_fitted"]
+    assert (tmp_path / "tiny" / "ideal" / "min_learning.json").exists()
+
+
 def test_smoke_report(flown, tmp_path):
     cfg, out, _, _, _ = flown
     docs = tmp_path / "docs" / "benchmark.md"

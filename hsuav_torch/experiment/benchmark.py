@@ -371,8 +371,11 @@ def _fly_ideal(cfg: BenchmarkConfig, case: Case, arch: str, out: Path) -> dict:
     ie = cfg.ideal_error
     overrides = run_overrides(cfg, case, arch, "off" if "off" in cfg.noise else None, seeds=[ie["seed"]],
                               batch_size=ie["batch_size"], duration_s=min(ie["duration_s"], case.duration_s))
-    result = ideal_error_of_config(compose_run(overrides), every=ie["every"])
-    record = {"overrides": overrides, **{loop: r.summary() for loop, r in result.items()}}
+    try:
+        result = ideal_error_of_config(compose_run(overrides), every=ie["every"])
+        record = {"overrides": overrides, **{loop: r.summary() for loop, r in result.items()}}
+    except ConfigError as err:  # an architecture the fit does not cover (no output weight W): recorded as such
+        record = {"overrides": overrides, "not_fitted": str(err)}
     path = out / case.name / "ideal" / f"{arch}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path, record)
@@ -458,7 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     a bad config or a failed job, with the error on one line)."""
     from .benchmark_report import write_report
 
-    p = argparse.ArgumentParser(prog="hsuav-bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="hsuav-bench", description="Fly the architecture benchmark declared in "
+                                "conf/benchmark.yaml (the jobs not finished under --out) and write its report.")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the benchmark config (conf/benchmark.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs/benchmark"), help="where the jobs' results are kept")
     p.add_argument("--docs", type=Path, default=Path("docs/benchmark.md"), help="the report written")

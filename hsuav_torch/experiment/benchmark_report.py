@@ -246,6 +246,9 @@ def _ideal_markdown(out: Path, cfg: BenchmarkConfig, case: Case, board: Sequence
             md.append(f"| {arch} | - | not fitted | | | | | |")
             continue
         rec = json.loads(f.read_text())
+        if "not_fitted" in rec:
+            md.append(f"| {arch} | - | not fitted: {rec['not_fitted']} | | | | | |")
+            continue
         for loop in ("loop2", "loop3"):
             r = rec.get(loop)
             if r is None:
