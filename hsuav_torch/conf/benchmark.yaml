@@ -73,9 +73,12 @@ cases:
     vehicle: takeoff
     duration_s: 20.0
     tracking: alpha_rms_deg
-    reason: alpha steps of +-0.25 deg about trim and a sine from 18 s, bank reversals of +-15 deg (20 s, as
-      docs/results.md's studies) under +-20 % aerodynamics, +-10 % mass and inertia
-    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
+    reason: alpha steps of +-0.25 deg about trim and a sine from 18 s (20 s, as docs/results.md's studies) under +-20 %
+      aerodynamics, +-10 % mass and inertia; bank reversals of +-10 deg, as the envelope flies them, not the
+      manoeuvre's +-15 deg, which the take-off vehicle does not fly (with the MLP, the 9 feasible moderate vehicles
+      of seeds 0-9 all left the alpha envelope, 8 of them 2.7-3.7 s after the reversal at 12 s; at +-10 deg none)
+    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5,
+                "+scenario.params.mu_steps_deg=[[4.0,10.0],[12.0,-10.0],[20.0,10.0],[26.0,0.0]]"]
   - name: structured_manoeuvre_takeoff
     family: structured
     scenario: manoeuvre
@@ -84,7 +87,8 @@ cases:
     tracking: alpha_rms_deg
     reason: the same flight under the structured family (errors the nominal model lacks, whose shape changes with
       alpha), which unconfounds the family from the scenario
-    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5]
+    overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5,
+                "+scenario.params.mu_steps_deg=[[4.0,10.0],[12.0,-10.0],[20.0,10.0],[26.0,0.0]]"]
   - name: moderate_envelope_takeoff
     family: moderate
     scenario: envelope

@@ -313,13 +313,17 @@ def compose_run(overrides: Sequence[str]):
     """The Hydra app's config (``conf/config.yaml``) composed with ``overrides``, as ``hsuav-run`` would see it."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
 
     from .app import CONF_DIR
 
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_dir(version_base=None, config_dir=CONF_DIR, job_name="hsuav_bench"):
-        return compose(config_name="config", overrides=list(overrides))
+        try:
+            return compose(config_name="config", overrides=list(overrides))
+        except HydraException as err:  # a case's override the app's config refuses: one line naming it
+            raise ConfigError("overrides", " ".join(overrides), f"overrides the app composes ({err})") from None
 
 
 def _job_overrides(cfg: BenchmarkConfig, job: Job) -> list[str]:
