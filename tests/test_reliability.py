@@ -198,19 +198,19 @@ def test_commands_of_a_long_run_are_streamed_and_checked(monkeypatch) -> None:
     cfg = as_experiment_config(ExperimentConfig())
     _, _, _, scenario, tr = build(resolve(cfg))
     like = torch.zeros(1, dtype=torch.float64)
-    stream = CommandStream(scenario, tr, cfg.controller.dt, 10**12, like, command_limits(cfg), cfg.scenario.params, chunk=64, check_periods=128)
+    stream = CommandStream(scenario, tr, cfg.controller.dt, 10**12, like, command_limits(cfg.controller), cfg.scenario.params, chunk=64, check_periods=128)
     late = 10**12 - 1
     assert stream[late].shape == (len(stream.names),) and torch.equal(stream[5], stream[5])
     evaluated = []
     real = CommandStream._evaluate
     monkeypatch.setattr(CommandStream, "_evaluate", lambda self, i: evaluated.append(i) or real(self, i))
-    exact = CommandStream(scenario, tr, cfg.controller.dt, 128, like, command_limits(cfg), cfg.scenario.params, chunk=64, check_periods=1024)  # a whole number of chunks
+    exact = CommandStream(scenario, tr, cfg.controller.dt, 128, like, command_limits(cfg.controller), cfg.scenario.params, chunk=64, check_periods=1024)  # a whole number of chunks
     assert [exact[k].shape for k in range(128)] == [(len(exact.names),)] * 128
     assert evaluated == [0, 1]  # checked at start-up, read by the run without evaluating again
     monkeypatch.undo()
     cfg.scenario.params = {"alpha_steps_deg": [[1.0, 0.25], [5.0, 3.0]]}  # +3 deg at 5 s: beyond the trimmable range
     scenario = get_scenario("manoeuvre", cfg.scenario.params)
-    stream = CommandStream(scenario, tr, cfg.controller.dt, 10**6, like, command_limits(cfg), cfg.scenario.params, chunk=64, check_periods=128)  # 0.26 s checked: fine
+    stream = CommandStream(scenario, tr, cfg.controller.dt, 10**6, like, command_limits(cfg.controller), cfg.scenario.params, chunk=64, check_periods=128)  # 0.26 s checked: fine
     with pytest.raises(H.ConfigError, match=r"alpha_c = .* at t = 5\.000 s") as err:
         for k in range(3000):  # period by period, as the run reads it
             stream[k]
