@@ -28,7 +28,7 @@ def tiny_config(**changes) -> bench.BenchmarkConfig:
     keep = {"bias", "rbf"}
     base = {"seeds": [0, 1], "batch_size": 1, "compile": "false", "baselines": ["bias"], "reference": "bias",
             "exclude": [k for k in APPROXIMATORS if k not in keep], "noise": {"off": NOISE_OFF}, "cases": [CASE],
-            "ideal_error": {"seed": 0, "batch_size": 1, "duration_s": 0.1, "every": 5}}
+            "ideal_error": {"seed": 0, "batch_size": 1, "duration_s": 0.1, "every": 5, "max_iter": 20}}
     return bench.load_config(None, {**base, **changes})
 
 
@@ -67,6 +67,14 @@ def test_config_errors_name_the_key():
         tiny_config(cases=[{k: v for k, v in CASE.items() if k != "tracking"}])
     with pytest.raises(ConfigError, match="noise"):
         tiny_config(noise={False: NOISE_OFF})  # YAML's unquoted off
+    with pytest.raises(ConfigError, match=r"cases\[0\].rankings"):
+        tiny_config(cases=[{**CASE, "rankings": ["matched"]}])  # the default ranking must be flown
+
+
+def test_case_rankings_and_noise_subsets():
+    cfg = tiny_config(noise={"off": NOISE_OFF, "on": ["faults=sensor"]},
+                      cases=[{**CASE, "rankings": ["default"], "noise": ["on"]}])
+    assert [j.key for j in bench.jobs(cfg)] == ["tiny/noise_on/default/bias", "tiny/noise_on/default/rbf"]
 
 
 def test_resume_flies_only_what_is_missing(flown):

@@ -57,7 +57,8 @@ rankings:
 # seed `seed`, `batch_size` environments, the case's first `duration_s` seconds: the fit needs the telemetry only an
 # eager run records, ~8 ms per period on 2 cores, so it covers the first commands, not the whole run); the grid runs'
 # RMS(N - Delta) over the whole run and every vehicle stands beside it.
-ideal_error: {seed: 0, batch_size: 1, duration_s: 3.0, every: 5}
+# max_iter: L-BFGS iterations of the nonlinear fits (MLP, fully tuned RBF, deep): a bound from above on eps*.
+ideal_error: {seed: 0, batch_size: 1, duration_s: 3.0, every: 5, max_iter: 100}
 # uncertainty family x scenario x vehicle. Trim at Mach 15 (docs/results/trim/trim.md): light trims alpha -1..2.58 deg,
 # takeoff -1..5.44 deg, light_cg_at_mrc (a documented departure from the data) -1..12 deg. The manoeuvre (alpha
 # +-0.25 deg about trim) trims on all three, the envelope (alpha 1.5-3.0 deg absolute) on takeoff and
@@ -115,8 +116,10 @@ cases:
     long: true
     # eps*: the eager fit would cover only the first seconds, the short case's; the grid run's RMS(N - Delta) is there
     ideal: false
-    # noise off only: 300 s x 18 jobs is a quarter of the 45 minutes; the noise effect is measured on the short cases
+    # noise off and the default gains only: each job is ~80 s (150,000 periods); the noise setting would add 10 jobs
+    # (~13 min) and the matched ranking 8 (~11 min): the short cases measure both
     noise: ["off"]
+    rankings: [default]
     reason: the long case, Delta changing along the run - after the envelope's steps, its alpha sine of +-0.75 deg about
       2.25 deg (1.5-3.0 deg, the take-off vehicle's trimmable range with the margin) for 278 s, about 46 periods, so
       the trim deflection and the aerodynamic errors the approximators must learn sweep their range throughout - and

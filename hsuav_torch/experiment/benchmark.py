@@ -40,7 +40,8 @@ import yaml
 from ..errors import ConfigError, HsuavError
 
 __all__ = ["Case", "Ranking", "BenchmarkConfig", "Job", "DEFAULT_CONFIG", "RANKING_KINDS", "load_config",
-           "architectures", "jobs", "ideal_jobs", "margin_jobs", "margin_path", "noise_settings", "run_overrides",
+           "architectures", "jobs", "ideal_jobs", "margin_jobs", "margin_path", "noise_settings", "case_rankings",
+           "run_overrides",
            "compose_run", "fly", "main"]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "conf" / "benchmark.yaml"
@@ -53,8 +54,8 @@ class Case:
     """One case of the factorial set: an uncertainty family, a scenario and a vehicle (config group options), a
     duration (s), the tracking metric that ranks it (``alpha_rms_deg`` in attitude mode, ``gamma_rms_deg`` in
     flight-path mode), extra Hydra overrides, whether it is a long case (the ultimate bound and the time outside
-    Omega reported), the noise settings it is flown with (None: all), whether eps* is fitted for it, and the reason
-    it is in the benchmark."""
+    Omega reported), the noise settings and rankings it is flown with (None: all), whether eps* is fitted for it, and
+    the reason it is in the benchmark."""
 
     name: str
     family: str
@@ -67,6 +68,7 @@ class Case:
     long: bool = False
     noise: tuple[str, ...] | None = None  # the noise settings flown (None: every one of the config)
     ideal: bool = True  # whether eps* is fitted for it
+    rankings: tuple[str, ...] | None = None  # the rankings flown (None: every one of the config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +97,8 @@ class BenchmarkConfig:
     noise : setting name -> Hydra overrides (``off``, ``on``).
     families : family name -> the Hydra overrides that select it (a family not named: ``uncertainty=<family>``).
     primary : metrics of the leaderboard after the case's tracking metric.
-    rankings : the rankings flown; ideal_error : seed, batch_size, duration_s, every of the eps* runs.
+    rankings : the rankings flown; ideal_error : seed, batch_size, duration_s, every, max_iter (L-BFGS) of the eps*
+        runs.
     cases : the cases.
     """
 
@@ -154,10 +157,10 @@ def _case(i: int, node: Any) -> Case:
     missing = [k for k in need if k not in node]
     if missing:
         raise ConfigError(f"{key}.{missing[0]}", None, f"a value (every case declares {', '.join(need)})")
-    unknown = sorted(set(node) - {*need, "overrides", "long", "noise", "ideal"})
+    unknown = sorted(set(node) - {*need, "overrides", "long", "noise", "ideal", "rankings"})
     if unknown:
         raise ConfigError(f"{key}.{unknown[0]}", node[unknown[0]], f"one of the keys of a case: {', '.join(need)}, "
-                          "overrides, long, noise, ideal")
+                          "overrides, long, noise, ideal, rankings")
     for k in ("name", "family", "scenario", "vehicle", "tracking", "reason"):
         if not isinstance(node[k], str) or not node[k]:
             raise ConfigError(f"{key}.{k}", node[k], "a non-empty string")
@@ -165,7 +168,8 @@ def _case(i: int, node: Any) -> Case:
                 _number(f"{key}.duration_s", node["duration_s"]), node["tracking"], node["reason"],
                 _list(f"{key}.overrides", node.get("overrides", [])), bool(node.get("long", False)),
                 _list(f"{key}.noise", node["noise"]) if node.get("noise") is not None else None,
-                bool(node.get("ideal", True)))
+                bool(node.get("ideal", True)),
+                _list(f"{key}.rankings", node["rankings"]) if node.get("rankings") is not None else None)
 
 
 def _ranking(i: int, node: Any) -> Ranking:
@@ -217,14 +221,19 @@ def load_config(path: Path | str | None = None, changes: Mapping[str, Any] | Non
     if not isinstance(rankings, list) or not rankings:
         raise ConfigError("rankings", rankings, "a non-empty list of rankings")
     rankings = tuple(_ranking(i, r) for i, r in enumerate(rankings))
+    for i, c in enumerate(cases):
+        if c.rankings is not None and (rankings[0].name not in c.rankings
+                                       or any(n not in [r.name for r in rankings] for n in c.rankings)):
+            raise ConfigError(f"cases[{i}].rankings", list(c.rankings), "names of rankings, the first ranking "
+                              f"({rankings[0].name}) among them")
     if rankings[0].kind != "default":
         raise ConfigError("rankings[0].kind", rankings[0].kind, "default (the first ranking is the default gains')")
     baselines = _list("baselines", raw.get("baselines"))
     if raw.get("reference") not in baselines:
         raise ConfigError("reference", raw.get("reference"), f"one of the baselines {list(baselines)}")
     ideal = raw.get("ideal_error")
-    if not isinstance(ideal, Mapping) or set(ideal) != {"seed", "batch_size", "duration_s", "every"}:
-        raise ConfigError("ideal_error", ideal, "a mapping with seed, batch_size, duration_s, every")
+    if not isinstance(ideal, Mapping) or set(ideal) != {"seed", "batch_size", "duration_s", "every", "max_iter"}:
+        raise ConfigError("ideal_error", ideal, "a mapping with seed, batch_size, duration_s, every, max_iter")
     return BenchmarkConfig(
         seeds=seeds, batch_size=batch, dtype=raw["dtype"], compile=str(raw.get("compile")).lower(),
         log_dt=_number("log_dt", raw.get("log_dt"), positive=False),
@@ -237,7 +246,7 @@ def load_config(path: Path | str | None = None, changes: Mapping[str, Any] | Non
         primary=_list("primary", raw.get("primary")), rankings=rankings,
         ideal_error={"seed": int(ideal["seed"]), "batch_size": int(ideal["batch_size"]),
                      "duration_s": _number("ideal_error.duration_s", ideal["duration_s"]),
-                     "every": int(ideal["every"])},
+                     "every": int(ideal["every"]), "max_iter": int(ideal["max_iter"])},
         cases=cases)
 
 
@@ -264,7 +273,7 @@ def jobs(cfg: BenchmarkConfig) -> list[Job]:
     out = []
     for case in cfg.cases:
         for noise in noise_settings(cfg, case):
-            for ranking in cfg.rankings:
+            for ranking in case_rankings(cfg, case):
                 for arch in archs:
                     if ranking.kind == "default" or arch not in cfg.baselines:
                         out.append(Job(case, noise, ranking, arch))
@@ -284,6 +293,11 @@ def margin_jobs(cfg: BenchmarkConfig) -> list[tuple[Case, float]]:
 def margin_path(out: Path, case: Case, margin_deg: float) -> Path:
     """The file of the vehicles' feasibility in ``case`` at another margin."""
     return out / case.name / "feasibility" / f"margin_{margin_deg:g}.json"
+
+
+def case_rankings(cfg: BenchmarkConfig, case: Case) -> list[Ranking]:
+    """The rankings ``case`` is flown in, in the config's order."""
+    return [r for r in cfg.rankings if case.rankings is None or r.name in case.rankings]
 
 
 def noise_settings(cfg: BenchmarkConfig, case: Case) -> list[str]:
@@ -376,7 +390,7 @@ def _fly_ideal(cfg: BenchmarkConfig, case: Case, arch: str, out: Path) -> dict:
     overrides = run_overrides(cfg, case, arch, "off" if "off" in cfg.noise else None, seeds=[ie["seed"]],
                               batch_size=ie["batch_size"], duration_s=min(ie["duration_s"], case.duration_s))
     try:
-        result = ideal_error_of_config(compose_run(overrides), every=ie["every"])
+        result = ideal_error_of_config(compose_run(overrides), every=ie["every"], max_iter=ie["max_iter"])
         record = {"overrides": overrides, **{loop: r.summary() for loop, r in result.items()}}
     except ConfigError as err:  # an architecture the fit does not cover (no output weight W): recorded as such
         record = {"overrides": overrides, "not_fitted": str(err)}

@@ -18,8 +18,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .. import compare
-from .benchmark import (BenchmarkConfig, Case, Job, Ranking, architectures, jobs, margin_jobs, margin_path,
-                        noise_settings, run_overrides)
+from .benchmark import (BenchmarkConfig, Case, Job, Ranking, architectures, case_rankings, jobs, margin_jobs,
+                        margin_path, noise_settings, run_overrides)
 from .outputs import write_atomic
 
 __all__ = ["ALPHA", "with_feasibility", "ranking_table", "leaderboard", "first_place", "case_statement",
@@ -296,7 +296,7 @@ def _margins_markdown(out: Path, cfg: BenchmarkConfig, case: Case, noise: str) -
             continue
         rec = json.loads(f.read_text())
         feasible = {(str(s), int(e)): bool(ok) for s, e, ok in zip(rec["seed"], rec["env_id"], rec["feasible"])}
-        tables = {r.name: ranking_table(out, cfg, case, noise, r, feasible) for r in cfg.rankings}
+        tables = {r.name: ranking_table(out, cfg, case, noise, r, feasible) for r in case_rankings(cfg, case)}
         boards = {name: leaderboard(t, cfg.reference) for name, t in tables.items()}
         default = boards[cfg.rankings[0].name]
         md += ["", f"At a feasibility margin of {margin:g}° instead of {cfg.margin_deg:g}°: {sum(rec['feasible'])} "
@@ -360,7 +360,7 @@ def write_report(cfg: BenchmarkConfig, out: Path, docs: Path, figures: Path, com
     for case in cfg.cases:
         for noise in noise_settings(cfg, case):
             title = f"{case.name}, noise {noise}"
-            tables = {r.name: ranking_table(out, cfg, case, noise, r) for r in cfg.rankings}
+            tables = {r.name: ranking_table(out, cfg, case, noise, r) for r in case_rankings(cfg, case)}
             boards = {name: leaderboard(t, cfg.reference) for name, t in tables.items()}
             statement = case_statement(boards, case.tracking, cfg.reference)
             statements.append((title, statement))
