@@ -74,6 +74,8 @@ cases:
     vehicle: takeoff
     duration_s: 20.0
     tracking: alpha_rms_deg
+    # eps*: fitted on the envelope cases only (an eager fit is ~20 s per architecture: 7 min per case)
+    ideal: false
     reason: alpha steps of +-0.25 deg about trim and a sine from 18 s (20 s, as docs/results.md's studies) under +-20 %
       aerodynamics, +-10 % mass and inertia; bank reversals of +-10 deg, as the envelope flies them, not the
       manoeuvre's +-15 deg, which the take-off vehicle does not fly (with the MLP, the 9 feasible moderate vehicles
@@ -86,6 +88,8 @@ cases:
     vehicle: takeoff
     duration_s: 20.0
     tracking: alpha_rms_deg
+    # eps*: fitted on the envelope cases only (an eager fit is ~20 s per architecture: 7 min per case)
+    ideal: false
     reason: the same flight under the structured family (errors the nominal model lacks, whose shape changes with
       alpha), which unconfounds the family from the scenario
     overrides: [controller.alpha_min_deg=0.5, controller.alpha_max_deg=3.5,
