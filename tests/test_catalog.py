@@ -184,6 +184,24 @@ def test_state_elements_count_the_adapted_state(kind: str) -> None:
     assert CATALOG[kind].state_elements(3, 3) == sum(v[0].numel() for v in net.adapted().values())
 
 
+@pytest.mark.parametrize("kind", sorted(CATALOG))
+def test_law_keeps_the_carried_layout_at_large_batches(kind: str) -> None:
+    """From SMALL_BATCH environments on, the controller passes X and z stored batch-innermost; every tensor the law
+    returns keeps the strides of the buffer it replaces (size-1 dimensions aside), so that a compiled period's carry
+    fits the graph from one period to the next."""
+    from hsuav_torch._lowering import SMALL_BATCH, stack_columns
+
+    g = torch.Generator().manual_seed(0)
+    X = stack_columns([2 * torch.rand(SMALL_BATCH, generator=g, dtype=F64) - 1 for _ in range(3)])
+    z = stack_columns([1e-3 * torch.rand(SMALL_BATCH, generator=g, dtype=F64) for _ in range(3)])
+    assert X.stride() == (1, SMALL_BATCH)
+    net = CATALOG[kind](3, 3, SMALL_BATCH)
+    weights = net.adapted()
+    for name, new in net.law(net.law(weights, X, z, DT), X, z, DT).items():
+        strides = lambda t: [s for s, n in zip(t.stride(), t.shape) if n > 1]  # noqa: E731
+        assert strides(new) == strides(weights[name]), name
+
+
 # --- selection, refusal ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kind", sorted(CATALOG))
 def test_selected_by_name_and_by_target(kind: str) -> None:

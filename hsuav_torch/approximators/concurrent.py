@@ -121,5 +121,6 @@ class ConcurrentRBF(RBF):
         history = ((filled * Hs_new).unsqueeze(-1) * fit.unsqueeze(2)).sum(1)  # sum_j S_j eps_j^T [B, n_c, n_out]
         k = self._rate_scale(S, dt, self.gamma_w, active)
         W_new = W + k * (S.unsqueeze(-1) * zr - self._leak(z, self.sigma_w) * W - history)
-        return {"W": W_new, "Hs": Hs_new, "Hd": Hd_new, "Hn": Hn_new, "S_prev": S.unsqueeze(1), "z_prev": zr,
-                "u_prev": u, "started": torch.ones_like(weights["started"])}
+        # z_prev in the buffer's layout (z is stored batch-innermost from SMALL_BATCH on): the carry keeps its strides
+        return {"W": W_new, "Hs": Hs_new, "Hd": Hd_new, "Hn": Hn_new, "S_prev": S.unsqueeze(1),
+                "z_prev": zr.contiguous(), "u_prev": u, "started": torch.ones_like(weights["started"])}
