@@ -175,10 +175,6 @@ class LoggerConfig:
     figure_dpi: float | None = None  # dots per inch; null: the style's savefig.dpi, else 110
     figure_titles: bool = True  # the run's description over each figure; false for a paper (its caption says it)
     figure_style: str = ""  # a matplotlib style name or the path of an .mplstyle / rcParams file; "": the defaults
-    figure_format: str = "png"  # png, pdf, svg or eps (pdf, svg, eps: vector); hsuav_torch.experiment.figures
-    figure_dpi: float | None = None  # dots per inch; null: the style's savefig.dpi, else 110
-    figure_titles: bool = True  # the run's description over each figure; false for a paper (its caption says it)
-    figure_style: str = ""  # a matplotlib style name or the path of an .mplstyle / rcParams file; "": the defaults
 
 
 OBJECTIVE_CHANNELS = ("alpha", "beta", "mu", "gamma", "chi")  # tracked angles (deg); gamma, chi in flight-path mode
