@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 SETTING_ATTR = "hsuav_setting"  # the study's user attribute: the config its trials share, as JSON
 _SWEEPER = "hydra_plugins.hydra_optuna_sweeper"
 # Config keys that do not change a trial's value: they may differ between the jobs of one study.
-_NOT_SETTING = ("logger", "sim.progress", "objective.prune")
+_NOT_SETTING = ("logger", "sim.progress", "sim.progress_interval_s", "objective.prune")
 
 
 def _optuna_sweep_requested(argv: Sequence[str]) -> str | None:

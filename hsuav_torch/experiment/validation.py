@@ -20,6 +20,7 @@ from ..vehicle.uncertainty import UncertaintySpec
 from .config import OBJECTIVE_CHANNELS, ExperimentConfig, LoopApproximatorConfig
 from .grid import ParameterGrid, parameter_grid, point_config
 from .instantiate import approximator_arguments, build_scenario, build_uncertainty
+from .progress import check_interval
 
 __all__ = ["validate", "validated", "compile_mode"]
 
@@ -98,6 +99,10 @@ def _check(cfg: ExperimentConfig, scenario: Scenario | None = None, spec: Uncert
                           "an integer >= 0 (0: one per CPU the run may use; 1: drawn in the run's process)")
     if cfg.logger.flush_s < 0:
         raise ConfigError("logger.flush_s", cfg.logger.flush_s, "a number of seconds >= 0 (0: after every sample)")
+    if cfg.logger.figures:  # a bad figure setting is refused before the run, not after it, when the figures are drawn
+        from .figures import figure_options  # matplotlib, only for a run that draws
+        figure_options(cfg.logger)
+    check_interval(cfg.sim.progress_interval_s)
     if not (isinstance(c.newton_iterations, int) and c.newton_iterations >= 1):
         raise ConfigError("controller.newton_iterations", c.newton_iterations, "an integer >= 1")
     _positive("sim.dt", s.dt)

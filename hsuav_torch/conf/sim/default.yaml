@@ -7,7 +7,8 @@ log_dt: 0.02       # s between logged samples (0: no trajectory logging)
 integrator: rk4
 approximation_metrics: true  # Delta_i (true lumped uncertainty) against N_i each period: metrics, signals
 compile: auto      # fast path (a compiled period kept on disk): auto (when on disk or it pays), true, false
-progress: true     # tqdm bar when run in a terminal
+progress: true     # a tqdm bar on a terminal, else a log line every progress_interval_s
+progress_interval_s: 30.0  # s of wall time between progress log lines when stderr is not a terminal
 envelope:          # an environment leaving it counts as diverged: frozen, reported
   alpha_max_deg: 30.0
   beta_max_deg: 20.0
