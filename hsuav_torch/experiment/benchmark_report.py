@@ -72,7 +72,9 @@ def ranking_table(out: Path, cfg: BenchmarkConfig, case: Case, noise: str, ranki
     reference = f"approximator={cfg.reference}"
     paired = (compare.paired_differences(runs, keys, reference)
               if not compare.baseline_error(reference, keys, groups) else None)
-    family = compare.holm_family(paired, metrics, ALPHA) if paired is not None else {}
+    # round-off metrics (every value ~0, e.g. the bank error of a flight without bank commands) carry no test
+    tested = [m for m in metrics if m not in compare.round_off_metrics(groups, metrics)]
+    family = compare.holm_family(paired, tested, ALPHA) if paired is not None else {}
     return {"runs": runs, "groups": groups, "paired": paired, "family": family, "metrics": metrics,
             "missing": missing}
 
