@@ -263,6 +263,9 @@ def test_structure_key_ignores_values_and_follows_structure() -> None:
             keys[name] = key(**over)
         assert keys["seed"] == keys["gain"] == keys["range"] == base
         assert keys["sensor seed"] == key(faults__sensor_noise={"alpha": 0.01})
+        # another noise amplitude or a zero one is a value too; noise on some channel or none is structure
+        assert keys["sensor seed"] == key(faults__sensor_noise={"alpha": 0.0}) == key(faults__sensor_noise={"alpha": 0.5})
+        assert keys["sensor seed"] != base
         for over in ({"approximator__loop3__kind": "rbf"}, {"sim__batch_size": 2}, {"controller__mu_max_deg": 20.0},
                      {"sim__approximation_metrics": False}):
             assert key(**over) != base, over

@@ -7,10 +7,10 @@
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 batch_size: 1
 dtype: float64
-# sim.compile. A compiled period's structure includes the vehicle preset, the controller's limits, the family's error
-# terms and the noise amplitudes (Python numbers of the period: hsuav_torch/_lowering.py, structure_key), so the cases
-# share them: one vehicle and one set of limits, both families on one plant, and the compiles are one per
-# architecture x noise setting (20), not per case.
+# sim.compile. A compiled period's structure includes the vehicle preset, the controller's limits and the family's
+# error terms (Python numbers of the period: hsuav_torch/_lowering.py, structure_key), so the cases share them: one
+# vehicle and one set of limits, both families on one plant. The noise amplitudes are tensors (noise off is the same
+# sensor-fault block at zero amplitude), so the compiles are one per architecture, not per case or noise setting.
 compile: true
 log_dt: 0.02         # s, sim.log_dt: the logged Lyapunov value the ultimate-bound fit reads
 # sim.feasibility.margin_deg: the surface travel a trim must leave for the transients (3 deg, the package's default,
@@ -33,7 +33,7 @@ noise:
 # The uncertainty families. moderate (conf/uncertainty/moderate.yaml: +-20 % aerodynamics, +-10 % mass and inertia) is
 # flown as the structured family's errors at zero amplitude with moderate's ranges: the same vehicles bit for bit
 # (every draw is keyed by seed, environment and name), and the structure of the structured family's plant, so that
-# both families share one compiled period per architecture and noise setting.
+# both families share one compiled period per architecture.
 families:
   moderate: [uncertainty=structured, +uncertainty.ranges.aero=0.2, uncertainty.ranges.mass=0.1,
              uncertainty.ranges.inertia=0.1, uncertainty.ranges.x_cg=0.0, uncertainty.errors.dCm_alpha=0.0,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import zlib
 from dataclasses import dataclass, field
-from typing import NamedTuple, Sequence
+from typing import ClassVar, NamedTuple, Sequence
 
 import torch
 from torch import Tensor
@@ -76,6 +76,10 @@ class Faults:
     (tensors it holds, fixed for the run) and, by :meth:`inputs`, what they are at each period.
 
     ``env_ids`` are the environments' indices (default 0 .. B - 1), which ``FaultSpec.envs`` refer to."""
+
+    # The spec's numbers reach the traced period only as the tensors and flags made of them here (the host's
+    # inputs() and disturbance() read the spec itself), so a compiled period serves every amplitude, onset and bias.
+    _untraced: ClassVar[frozenset[str]] = frozenset({"cfg"})
 
     def __init__(self, cfg: FaultSpec, batch_size: int, dtype: torch.dtype, device: torch.device,
                  seed: int | Sequence[int],
