@@ -110,8 +110,8 @@ def test_hidden_units_w3_trajectories_differ_in_closed_loop() -> None:
 
 
 def test_tensorboard_weight_charts_say_what_each_line_is() -> None:
-    """The Custom Scalars charts group W by output (named) with one line per hidden unit (MLP: V is logged), centre
-    (RBF) or the bias, and V by hidden unit with one line per input."""
+    """The Custom Scalars charts group W by output (named) with one line per hidden unit (MLP: V is logged), basis
+    function (RBF) or the bias, and V by hidden unit with one line per input."""
     from hsuav_torch.experiment.tensorboard import _layout
 
     def comps(prefix: str, rows: int, cols: int) -> tuple[torch.Tensor, tuple[str, ...]]:
@@ -119,7 +119,10 @@ def test_tensorboard_weight_charts_say_what_each_line_is() -> None:
 
     charts = {"mlp": _layout({"W3_env0": comps("w", 8, 3), "V3_env0": comps("v", 4, 8)})["adapted weights"],
               "rbf": _layout({"W3_env0": comps("w", 27, 3)})["adapted weights"],
-              "bias": _layout({"W3_env0": comps("w", 1, 3)})["adapted weights"]}
+              "bias": _layout({"W3_env0": comps("w", 1, 3)})["adapted weights"],
+              "deep": _layout({"W3_env0": comps("w", 9, 3), "V13_env0": comps("v1", 4, 8),
+                               "V23_env0": comps("v2", 9, 8), "Hs3_env0": comps("hs", 10, 27)})["adapted weights"],
+              "min_learning": _layout({"theta3_env0": comps("theta", 1, 1)})["adapted weights"]}
     assert list(charts["mlp"])[:4] == [
         "W3 output 0 (p): one line per hidden unit, w<unit>_0 (environment 0)",
         "W3 output 1 (q): one line per hidden unit, w<unit>_1 (environment 0)",
@@ -127,5 +130,11 @@ def test_tensorboard_weight_charts_say_what_each_line_is() -> None:
         "V3 hidden unit 0: one line per input, v<input>_0, the last the bias (environment 0)"]
     assert charts["mlp"]["W3 output 1 (q): one line per hidden unit, w<unit>_1 (environment 0)"] == [
         "Multiline", [r"weights/W3/[a-z]+\d+_1$"]]
-    assert list(charts["rbf"])[0] == "W3 output 0 (p): one line per centre, w<centre>_0 (environment 0)"
+    assert list(charts["rbf"])[0] == "W3 output 0 (p): one line per basis function, w<function>_0 (environment 0)"
     assert list(charts["bias"])[2] == "W3 output 2 (r): the adaptive bias, w0_2 (environment 0)"
+    # the deep network's inner layers are charted, a carried state that is not a weight (a history stack) is not
+    assert list(charts["deep"])[0] == "W3 output 0 (p): one line per hidden unit, w<unit>_0 (environment 0)"
+    assert "V13 unit 0 of hidden layer 1: one line per input of the layer, the last the bias (environment 0)" in \
+        charts["deep"]
+    assert len(charts["deep"]) == 3 + 8 + 8 and not any(c.startswith("Hs") for c in charts["deep"])
+    assert list(charts["min_learning"]) == ["theta3: the estimate of |W*|^2 (environment 0)"]

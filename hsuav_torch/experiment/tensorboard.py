@@ -22,7 +22,9 @@ from .event_file import EventFile
 
 __all__ = ["TensorBoardLogger", "hparam_metrics"]
 
-_WEIGHTS = re.compile(r"^((?:W|V|C|Wd)\d)_env0$")
+# The adapted weights of environment 0 by tensor and step (W3, V3, the deep network's V13, V23, theta3, ...); carried
+# state that is not a weight (concurrent learning's history stack) is logged with the trajectory, not charted.
+_WEIGHTS = re.compile(r"^((?:W|V\d?|C|Wd|theta)\d)_env0$")
 _BANDS = ("z1", "z2", "z3")  # errors whose spread over the batch is logged as percentiles (deg, deg/s)
 _QUANTILES = torch.tensor([0.05, 0.5, 0.95], dtype=torch.float64)
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -57,18 +59,25 @@ def _weight_chart(tensor: str, col: int, signals: dict[str, tuple[Tensor, tuple[
     """The title of the Custom Scalars chart of column ``col`` of an adapted tensor (e.g. ``W3``), which says what
     the column and each of its lines (one per row, tag ``<e><row>_<col>``) are. W: a column is an output, a line a
     hidden unit (MLP: the run logs V of that step), a centre (RBF) or the bias; V: a column is a hidden unit, a line
-    an input (the last row: the bias); C: a column is an input, a line a centre."""
+    an input (the last row: the bias); V1, V2 (the deep network's inner layers): a column is a unit of that layer;
+    C: a column is an input, a line a centre; theta: the minimal-learning-parameter estimate of |W*|^2."""
     kind, step = tensor[:-1], tensor[-1]
     rows = sum(1 for c in signals[f"{tensor}_env0"][1] if c.endswith(f"_{col}"))
     if kind == "W":
         names = _OUTPUTS.get(step, ())
         output = f"{col} ({names[col]})" if col < len(names) else str(col)
-        unit = "hidden unit" if f"V{step}_env0" in signals else "bias" if rows == 1 else "centre"
+        hidden = any(f"{v}{step}_env0" in signals for v in ("V", "V1", "V2"))
+        unit = "hidden unit" if hidden else "bias" if rows == 1 else "basis function"
         if unit == "bias":
             return f"{tensor} output {output}: the adaptive bias, w0_{col} (environment 0)"
         return f"{tensor} output {output}: one line per {unit}, w<{unit.split()[-1]}>_{col} (environment 0)"
     if kind == "V":
         return f"{tensor} hidden unit {col}: one line per input, v<input>_{col}, the last the bias (environment 0)"
+    if kind in ("V1", "V2"):
+        return (f"{tensor} unit {col} of hidden layer {kind[1]}: one line per input of the layer, the last the bias "
+                "(environment 0)")
+    if kind == "theta":
+        return f"{tensor}: the estimate of |W*|^2 (environment 0)"
     if kind == "C":
         return f"{tensor} input {col}: change of each centre from its grid, c<centre>_{col} (environment 0)"
     return f"{tensor} widths: change of each centre's width from its initial value, wd<centre>_0 (environment 0)"
