@@ -4,12 +4,14 @@ The public surface: the plant (:func:`atmosphere`, :func:`aero_coefficients`, :c
 :func:`trim`, :func:`linearize`), its data (:class:`VehicleParams`, :class:`UncertaintySpec`, :class:`ActuatorParams`,
 :class:`AeroCorrections`), its named states (:class:`VehicleState`, :class:`ControlInput`,
 :class:`ActuatorState`, :func:`named`, :func:`stacked`), the approximators (:class:`RBF`, :class:`FullyTunedRBF`, :class:`MLP`,
+:class:`AdaptiveBias`, :class:`MinLearning`, :class:`Chebyshev`, :class:`Fuzzy`, :class:`Deep`, :class:`ConcurrentRBF`,
 :class:`Zero`), the closed loop (:func:`simulate`, :class:`ExperimentConfig`, :class:`SimResult`)
 and the errors.
 """
 
 from .analysis import linearize  # A, B, C, D at a trim; python-control only on LinearModel.to_control()
-from .approximators import MLP, RBF, AdaptiveBias, FullyTunedRBF, Zero
+from .approximators import (MLP, RBF, AdaptiveBias, Chebyshev, ConcurrentRBF, Deep, FullyTunedRBF, Fuzzy, MinLearning,
+                            Zero)
 from .experiment.config import ExperimentConfig
 from .errors import (ArgumentError, ConfigError, DivergenceError, EnvelopeError, HsuavError, LinearizationError,
                      MissingDependencyError, TrimError)
@@ -24,7 +26,7 @@ __all__ = [
     "atmosphere", "aero_coefficients", "WingedCone", "trim", "TrimResult", "linearize", "VehicleParams",
     "VehicleState", "ControlInput", "ActuatorState", "named", "stacked",
     "UncertaintySpec", "ActuatorParams", "AeroCorrections", "simulate", "SimResult", "ExperimentConfig",
-    "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
+    "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "MinLearning", "Chebyshev", "Fuzzy", "Deep", "ConcurrentRBF", "Zero",
     "HsuavError", "ConfigError", "ArgumentError", "TrimError", "DivergenceError", "EnvelopeError", "LinearizationError",
     "MissingDependencyError",
 ]
