@@ -9,13 +9,14 @@ from .chebyshev import Chebyshev
 from .concurrent import ConcurrentRBF
 from .deep import Deep
 from .fuzzy import Fuzzy
+from .linear import LinearInWeights
 from .min_learning import MinLearning
 from .mlp import MLP
 from .rbf import RBF
 from .rbf_full import FullyTunedRBF
 from .zero import Zero
 
-__all__ = ["Approximator", "APPROXIMATOR_PARAMETERS", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
+__all__ = ["Approximator", "LinearInWeights", "APPROXIMATOR_PARAMETERS", "RBF", "FullyTunedRBF", "MLP", "AdaptiveBias", "Zero",
            "MinLearning", "Chebyshev", "Fuzzy", "Deep", "ConcurrentRBF", "APPROXIMATORS", "get_approximator"]
 
 APPROXIMATORS: dict[str, type[Approximator]] = {

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from .. import _checks
 from ..errors import ConfigError
-from .base import Approximator
+from .linear import LinearInWeights
 
 __all__ = ["Chebyshev", "total_degree_indices"]
 
@@ -23,7 +23,7 @@ def total_degree_indices(n_in: int, degree: int) -> Tensor:
     return torch.tensor(rows, dtype=torch.int64).reshape(len(rows), n_in)
 
 
-class Chebyshev(Approximator):
+class Chebyshev(LinearInWeights):
     """N(X) = W^T S(X), S_m(X) = prod_i T_{m_i}(clip(X_i, -1, 1)), W [B, n_b, n_out].
 
     Description
@@ -65,9 +65,6 @@ class Chebyshev(Approximator):
     def state_elements(cls, n_in: int, n_out: int, degree: int = 3, **hyper: object) -> int:
         return len(total_degree_indices(n_in, degree)) * n_out  # W
 
-    def _gains(self) -> dict[str, Tensor]:
-        return {"W": self.gamma_w}
-
     def basis(self, X: Tensor) -> Tensor:
         """S(X) [B, n_b]: the products of the inputs' Chebyshev polynomials."""
         x = X.clamp(-1.0, 1.0)
@@ -77,17 +74,3 @@ class Chebyshev(Approximator):
         T = torch.stack(T[:self.degree + 1], -1)  # [B, n_in, degree + 1]
         per_input = T[:, torch.arange(self.n_in, device=X.device), self.indices]  # [B, n_b, n_in]
         return per_input.prod(-1)
-
-    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
-        return torch.einsum("bc,bco->bo", self.basis(X), weights["W"])
-
-    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
-            ) -> dict[str, Tensor]:
-        W, S = weights["W"], self.basis(X)
-        k = self._rate_scale(S, dt, self.gamma_w, active)
-        return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
-
-    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
-        if not self.use_robust:
-            return torch.zeros_like(z)
-        return z * self._robust_gain()

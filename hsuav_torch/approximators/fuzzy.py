@@ -7,13 +7,13 @@ from torch import Tensor
 
 from .. import _checks
 from ..errors import ConfigError
-from .base import Approximator
+from .linear import LinearInWeights
 from .rbf import grid_centres
 
 __all__ = ["Fuzzy"]
 
 
-class Fuzzy(Approximator):
+class Fuzzy(LinearInWeights):
     """N(X) = W^T xi(X), xi_l = prod_i mu_il(X_i) / sum_l' prod_i mu_il'(X_i), W [B, n_r, n_out].
 
     Description
@@ -59,24 +59,7 @@ class Fuzzy(Approximator):
     def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
         return centres_per_dim**n_in * n_out  # W
 
-    def _gains(self) -> dict[str, Tensor]:
-        return {"W": self.gamma_w}
-
     def basis(self, X: Tensor) -> Tensor:
         """The normalised fuzzy basis functions xi(X) [B, n_r] (each row sums to 1)."""
         d2 = (X.unsqueeze(1) - self.centres).pow(2).sum(-1)
         return torch.softmax(-d2 / self.width**2, dim=-1)
-
-    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
-        return torch.einsum("bc,bco->bo", self.basis(X), weights["W"])
-
-    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
-            ) -> dict[str, Tensor]:
-        W, S = weights["W"], self.basis(X)
-        k = self._rate_scale(S, dt, self.gamma_w, active)
-        return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
-
-    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
-        if not self.use_robust:
-            return torch.zeros_like(z)
-        return z * self._robust_gain()

@@ -8,7 +8,7 @@ from torch import Tensor
 
 from .. import _checks
 from ..errors import ConfigError
-from .base import Approximator
+from .linear import LinearInWeights
 
 __all__ = ["RBF", "grid_centres"]
 
@@ -22,7 +22,7 @@ def grid_centres(n_in: int, per_dim: int, span: float = 1.0) -> Tensor:
     return torch.stack(torch.meshgrid(*[axis] * n_in, indexing="ij"), -1).reshape(-1, n_in)
 
 
-class RBF(Approximator):
+class RBF(LinearInWeights):
     """N(X) = W^T S(X), S_i = exp(-|X - c_i|^2 / w_i^2), W [B, n_c, n_out].
 
     Law (docs/controller.md#adaptive-laws): ``W_dot = Gamma_w (S z^T - sigma_w W)``; robust term ``v = z c0 / eta``.
@@ -49,24 +49,7 @@ class RBF(Approximator):
     def state_elements(cls, n_in: int, n_out: int, centres_per_dim: int = 3, **hyper: object) -> int:
         return centres_per_dim**n_in * n_out  # W
 
-    def _gains(self) -> dict[str, Tensor]:
-        return {"W": self.gamma_w}
-
     def basis(self, X: Tensor) -> Tensor:
         """S(X) [B, n_c] (the centres and widths are fixed)."""
         d2 = (X.unsqueeze(1) - self.centres).pow(2).sum(-1)
         return torch.exp(-d2 / self.widths.pow(2))
-
-    def output(self, weights: dict[str, Tensor], X: Tensor) -> Tensor:
-        return torch.einsum("bc,bco->bo", self.basis(X), weights["W"])
-
-    def law(self, weights: dict[str, Tensor], X: Tensor, z: Tensor, dt: float, active: Tensor | None = None
-            ) -> dict[str, Tensor]:
-        W, S = weights["W"], self.basis(X)
-        k = self._rate_scale(S, dt, self.gamma_w, active)
-        return {"W": W + k * (S.unsqueeze(-1) * z.unsqueeze(1) - self._leak(z, self.sigma_w) * W)}
-
-    def robust(self, weights: dict[str, Tensor], X: Tensor, z: Tensor) -> Tensor:
-        if not self.use_robust:
-            return torch.zeros_like(z)
-        return z * self._robust_gain()
